@@ -36,7 +36,7 @@ from milsim import layouts, thesis
 from milsim.arm_rig import arm_view, rig_config
 from milsim.characterisation import characterise
 from milsim.discretisation import NumericalPart
-from milsim.arm_run import SATURATION, ArmRun, ChirpTest, record_run
+from milsim.arm_run import SATURATION, ArmRun, ChirpTest, TraceStream, record_run
 from milsim.force_correction import ForceCorrection
 from milsim.loop import LoopConfig
 from milsim.noise import load_cell_noise
@@ -194,16 +194,18 @@ def chirp_test(config: ChirpConfig) -> ChirpTest:
                                      force_correction=ForceCorrection() if config.force_correction else None))
 
 
-def run_one(name: str, config: ChirpConfig, rig: Rig, reference_mass: float, options: dict | None = None) -> ArmRun:
+def run_one(name: str, config: ChirpConfig, rig: Rig, reference_mass: float, options: dict | None = None, *,
+            stream: TraceStream | None = None) -> ArmRun:
     """Run the chirp test with one compensator on ``rig`` (``options`` go to its factory); a compensator the
     loop refuses (unknown, improper, unstable) is a rejected run, not an error. A variant name (:func:`variant`)
-    runs its compensator with the variant's options and the config's fields it changes."""
+    runs its compensator with the variant's options and the config's fields it changes. ``stream`` sends the
+    loop's traces to a recording while it runs (:class:`milsim.arm_run.TraceStream`)."""
     spec, variant_options, changes = variant(name)
     try:
         stepper = compensators.get(spec, **{**variant_options, **(options or {})}).stepper(rig.tick)
     except CompensatorError as exc:
         return ArmRun.rejected(name, exc)
-    return chirp_test(_variant_config(config, changes)).run(name, rig, stepper, reference_mass)
+    return chirp_test(_variant_config(config, changes)).run(name, rig, stepper, reference_mass, stream=stream)
 
 
 def table_row(run: ArmRun) -> dict:
@@ -330,8 +332,11 @@ def run(config: ChirpConfig, recording: Recording) -> ExperimentResult:
     runs = []
     with Progress(len(names), "chirp runs") as progress:
         for i, name in enumerate(names):
-            result = run_one(name, config, rig, reference_mass, options.get(variant(name)[0]))
-            record_run(recording, result, rig, prefix=f"{branch(name)}/" if config.compare else "", index=i)
+            # the loop's traces go to the recording while it runs (the file writer encodes them meanwhile)
+            prefix = f"{branch(name)}/" if config.compare else ""
+            stream = TraceStream.of(recording, rig.tick, prefix, i)
+            result = run_one(name, config, rig, reference_mass, options.get(variant(name)[0]), stream=stream)
+            record_run(recording, result, rig, prefix=prefix, index=i, streamed=stream)
             runs.append(result)
             progress.advance(note=name)
     table = [table_row(r) for r in runs]

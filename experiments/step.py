@@ -16,7 +16,7 @@ from milsim.experiments import REGISTRY, ExperimentResult, StepConfig
 from milsim import layouts
 from milsim.arm_rig import arm_view, rig_config
 from milsim.characterisation import characterise
-from milsim.arm_run import ArmRun, record_run, run_test
+from milsim.arm_run import ArmRun, TraceStream, record_run, run_test
 from milsim.noise import load_cell_noise
 from milsim.recording import Recording
 from milsim.rig import Rig
@@ -100,10 +100,11 @@ def run(config: StepConfig, recording: Recording) -> ExperimentResult:
     z0 = step.sample(t)
     numerical = SpringDamper(C=config.C, K=config.K)
     comp = compensators.get(config.compensator)
+    stream = TraceStream.of(recording, tick)  # the loop's traces recorded while it runs
     result = run_test(config.compensator, rig, comp.stepper(tick), numerical, z0, noise_model(config).sample(t),
-                      char.equivalent_mass)
+                      char.equivalent_mass, stream=stream)
     loop, z1_ref = result.loop, result.z1_ref
-    record_run(recording, result, rig)
+    record_run(recording, result, rig, streamed=stream)
     e = z1_ref - loop.signals["z1"]
     after = loop.t >= step.start
     n = int(after.sum())

@@ -11,7 +11,10 @@ equivalent mass, in the experiments) on the same grid (:func:`milsim.substructur
 - :func:`run_metrics`: the summary figures (accuracy, delay, saturation, noise in z1c);
 - :class:`ChirpTest`: the Ch. 5 chirp test (Sec. 5.3, 6.3), which the chirp and envelope-check experiments
   both run;
-- :func:`record_run`: a run's traces (mm, N, bar; labelled) and the arm in 3D.
+- :func:`record_run`: a run's traces (mm, N, bar; labelled) and the arm in 3D;
+- :class:`TraceStream`: the loop's own traces sent to the recording in blocks while the loop runs, so that
+  Rerun's file writer encodes them on the other core while the loop steps (:func:`record_run` then sends
+  only what the loop does not know: z1_ref, e, the limits, the arm in 3D).
 
 The compensator is resolved by the caller (an experiment, from :mod:`milsim.compensators`) and handed over
 as its stepper; one the loop must refuse is reported with :meth:`ArmRun.rejected`.
@@ -19,7 +22,9 @@ as its stepper; one the loop must refuse is reported with :meth:`ArmRun.rejected
 
 from __future__ import annotations
 
+import contextlib
 import math
+import signal
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -38,9 +43,9 @@ from milsim.signals import Chirp
 from milsim.spectral import high_band_rms
 from milsim.substructures import SpringDamper, ideal_response
 
-__all__ = ["ArmRun", "ChirpTest", "run_test", "default_monitors", "monitor_warnings", "evaluate_run",
+__all__ = ["ArmRun", "ChirpTest", "TraceStream", "run_test", "default_monitors", "monitor_warnings", "evaluate_run",
            "ideal_reference", "run_metrics", "record_run", "chirp_end", "NOISE_BAND_HZ", "SATURATION",
-           "DELAY_WINDOW_S", "CHIRP_TAIL"]
+           "DELAY_WINDOW_S", "CHIRP_TAIL", "STREAM_BLOCK_S"]
 
 #: z1c above this frequency is noise-driven: the chirp input stops at 2 Hz (Sec. 5.3).
 NOISE_BAND_HZ = 20.0
@@ -168,7 +173,8 @@ def monitor_warnings(monitors: dict) -> list[str]:
 
 
 def run_test(name: str, rig: Rig, compensator: Stepper, numerical: SpringDamper, z0: np.ndarray, n: np.ndarray,
-             reference_mass: float, loop: LoopConfig = LoopConfig(), *, monitors: dict | None = None) -> ArmRun:
+             reference_mass: float, loop: LoopConfig = LoopConfig(), *, monitors: dict | None = None,
+             stream: "TraceStream | None" = None) -> ArmRun:
     """Run the 1-DOF MiL test once on ``rig`` and measure it against its ideal reference.
 
     Parameters
@@ -190,10 +196,15 @@ def run_test(name: str, rig: Rig, compensator: Stepper, numerical: SpringDamper,
     monitors : dict, optional
         The run's monitors (:func:`default_monitors` when None; ``{}`` leaves only the rig's own
         interlocks, a monitor of the same key replacing one of them).
+    stream : TraceStream, optional
+        Streams the loop's traces to a recording while the loop runs (then :func:`record_run` with
+        ``streamed=stream``); the run's result is the same bits with it or without.
     """
     z0 = np.asarray(z0, dtype=float)
     watch = default_monitors(rig, numerical, reference_mass) if monitors is None else monitors
-    result = run_loop(rig, numerical.discretise(rig.tick).stepper(), compensator, z0, n, loop, monitors=watch)
+    blocks = {} if stream is None else {"on_block": stream, "block_ticks": stream.block_ticks}
+    result = run_loop(rig, numerical.discretise(rig.tick).stepper(), compensator, z0, n, loop, monitors=watch,
+                      **blocks)
     run = evaluate_run(name, result, numerical, z0, reference_mass, rig.tick)
     warned = monitor_warnings(watch)
     if warned:
@@ -277,10 +288,12 @@ class ChirpTest:
         """The input band (f0, f1) [Hz]."""
         return self.chirp.f0, self.chirp.f1
 
-    def run(self, name: str, rig: Rig, compensator: Stepper, reference_mass: float) -> ArmRun:
-        """Run the test with one compensator's stepper (:func:`run_test`)."""
+    def run(self, name: str, rig: Rig, compensator: Stepper, reference_mass: float, *,
+            stream: "TraceStream | None" = None) -> ArmRun:
+        """Run the test with one compensator's stepper (:func:`run_test`; ``stream`` records its traces
+        while it runs)."""
         _, z0, n = self.inputs(rig.tick)
-        return run_test(name, rig, compensator, self.numerical, z0, n, reference_mass, self.loop)
+        return run_test(name, rig, compensator, self.numerical, z0, n, reference_mass, self.loop, stream=stream)
 
 
 def chirp_end(chirp: Chirp) -> float:
@@ -310,36 +323,121 @@ def chirp_end(chirp: Chirp) -> float:
     return high
 
 
-def record_run(recording: Recording, run: ArmRun, rig: Rig, prefix: str = "", index: int = 0) -> None:
+#: The recorded traces: signal -> (unit, factor from SI), in the order sent; z1_ref and e are computed after
+#: the loop, the others are the loop's own (:class:`TraceStream` streams those).
+TRACES = {"z0": ("mm", 1e3), "z1d": ("mm", 1e3), "z1c": ("mm", 1e3), "z1": ("mm", 1e3), "z1_ref": ("mm", 1e3),
+          "e": ("mm", 1e3), "f": ("N", 1.0), "n": ("N", 1.0), "u": ("-", 1.0), "P1": ("bar", 1e-5),
+          "P2": ("bar", 1e-5)}
+#: The traces the loop itself records (the others are computed after it).
+LOOP_TRACES = ("z0", "z1d", "z1c", "z1", "f", "n", "u", "P1", "P2")
+#: Simulated time [s] of a streamed block (our choice, measured with ``milsim bench --only chirp``: a send costs
+#: about 0.1 ms of the loop's thread besides its rows, so blocks of 4 s keep the 30 s chirp's 9 traces at 70
+#: sends, and the file writer has one block left to encode after the loop).
+STREAM_BLOCK_S = 4.0
+
+
+def _trace_style(key: str, prefix: str, index: int) -> tuple[str, tuple[int, ...]]:
+    """Label and colour of trace ``key`` (:func:`record_run`)."""
+    shared = key in ("z1_ref", "z0")
+    label = f"{key} ({TRACES[key][0]})" if not prefix or shared else prefix.rstrip("/")
+    return label, (color(index) if prefix and not shared else signal_color(key))
+
+
+class TraceStream:
+    """The loop's own traces (:data:`LOOP_TRACES`) sent to a recording while the loop runs, in blocks of
+    :data:`STREAM_BLOCK_S`: the loop's ``on_block`` callback (:func:`milsim.loop.run_loop`), handed to
+    :func:`run_test` as ``stream``, then to :func:`record_run` as ``streamed``, which sends the rest.
+
+    Each block sends each trace's new samples, in the same units and with the same style as
+    :func:`record_run` (the values are the same products, so the recording holds the same bits); a run that
+    stops early keeps every tick up to its stop. A Ctrl-C during a block's sends is held until they are done
+    (the block is sent whole, and counted once).
+
+    Parameters
+    ----------
+    recording : Recording
+    tick : float
+        The loop's tick [s] (the traces' times are ``k * tick``, as the loop's).
+    prefix, index : str, int
+        The run's branch and colour index (:func:`record_run`).
+    block_s : float
+        Simulated time of a block [s], > 0.
+    """
+
+    def __init__(self, recording: Recording, tick: float, prefix: str = "", index: int = 0,
+                 block_s: float = STREAM_BLOCK_S):
+        if not (math.isfinite(block_s) and block_s > 0):
+            raise ValueError(f"block_s must be a finite number > 0 s, got {block_s!r}")
+        self.recording, self.tick, self.prefix, self.index = recording, float(tick), prefix, index
+        self.block_ticks = max(1, int(round(block_s / tick)))
+        #: the traces sent so far (their styles are logged with their first block)
+        self.sent: set[str] = set()
+        #: ticks sent
+        self.ticks = 0
+
+    @classmethod
+    def of(cls, recording, tick: float, prefix: str = "", index: int = 0) -> "TraceStream | None":
+        """A stream to ``recording``, or None when it is not a :class:`Recording` (a sweep's case without a
+        recording: the loop then runs without blocks)."""
+        return cls(recording, tick, prefix, index) if isinstance(recording, Recording) else None
+
+    def __call__(self, signals, start: int, stop: int) -> None:
+        with _held_interrupt():
+            t = np.arange(start, stop) * self.tick  # the loop's t_k = k T, the same products
+            for key in LOOP_TRACES:
+                if key not in signals:
+                    continue
+                entity = f"{self.prefix}signals/{key}"
+                if key not in self.sent:
+                    label, colour = _trace_style(key, self.prefix, self.index)
+                    self.recording.series_style(entity, label=label, series_color=colour)
+                    self.sent.add(key)
+                factor = TRACES[key][1]
+                part = signals[key][start:stop]
+                self.recording.append_scalars(entity, t, part * factor if factor != 1.0 else part)
+            self.ticks = stop
+
+
+@contextlib.contextmanager
+def _held_interrupt():
+    """Hold SIGINT for the duration (delivered when it ends), where the platform can."""
+    mask = getattr(signal, "pthread_sigmask", None)
+    if mask is None:
+        yield
+        return
+    previous = mask(signal.SIG_BLOCK, {signal.SIGINT})
+    try:
+        yield
+    finally:
+        mask(signal.SIG_SETMASK, previous)
+
+
+def record_run(recording: Recording, run: ArmRun, rig: Rig, prefix: str = "", index: int = 0, *,
+               streamed: TraceStream | None = None) -> None:
     """Send a run's traces (mm, N, bar; labelled) under ``<prefix>signals/``, the valve's +-1 saturation lines
     under ``<prefix>limits/``, and the arm in 3D.
 
     In a compare run (``prefix`` set) every trace of the run has the run's colour and is named by its branch,
     so that a view of one signal over the branches has a short, complete legend; z1_ref and z0, the same in
     every run, keep their own colours. In a single run each signal has its own colour
-    (:func:`milsim.recording.signal_color`)."""
+    (:func:`milsim.recording.signal_color`).
+
+    ``streamed``: the :class:`TraceStream` that sent the loop's traces while it ran; they are not sent again."""
     if run.loop is None:
         recording.text(f"{prefix}status", f"**{run.compensator}**: {run.status}")
         return
     s, t = run.loop.signals, run.loop.t
-    branch = prefix.rstrip("/")
-
-    def send(key, values, unit):
-        shared = key in ("z1_ref", "z0")
-        label = f"{key} ({unit})" if not prefix or shared else branch
-        colour = color(index) if prefix and not shared else signal_color(key)
-        recording.scalars(f"{prefix}signals/{key}", t, values, label=label, series_color=colour)
-
-    mm = {"z0": s["z0"], "z1d": s["z1d"], "z1c": s["z1c"], "z1": s["z1"], "z1_ref": run.z1_ref,
-          "e": run.z1_ref - s["z1"]}
-    for key, values in mm.items():
-        send(key, values * 1e3, "mm")
-    send("f", s["f"], "N")
-    send("n", s["n"], "N")
+    done = set() if streamed is None else streamed.sent
+    if streamed is not None and streamed.ticks != run.loop.ticks:
+        raise ValueError(f"the stream sent {streamed.ticks} ticks of the run's {run.loop.ticks}")
+    values = {**s, "z1_ref": run.z1_ref, "e": run.z1_ref - s["z1"]}
+    for key, (unit, factor) in TRACES.items():
+        if key in done or key not in values:
+            continue
+        label, colour = _trace_style(key, prefix, index)
+        recording.scalars(f"{prefix}signals/{key}", t, values[key] * factor if factor != 1.0 else values[key],
+                          label=label, series_color=colour)
     if "u" in s:
-        send("u", s["u"], "-")
-        send("P1", s["P1"] * 1e-5, "bar")
-        send("P2", s["P2"] * 1e-5, "bar")
         end = float(t[-1]) if t.size else 0.0
         recording.constant(f"{prefix}limits/u_max", 0.0, end, SATURATION, label="u = +1 (saturation)")
         recording.constant(f"{prefix}limits/u_min", 0.0, end, -SATURATION, label="u = -1 (saturation)")

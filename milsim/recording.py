@@ -285,6 +285,13 @@ class Recording:
         values = np.asarray(values, dtype=float)
         if np.shape(t) != values.shape:
             raise ValueError(f"{entity}: time has shape {np.shape(t)}, values {values.shape}")
+        self.series_style(entity, label=label, series_color=series_color, thinning=thinning, width=width)
+        self.append_scalars(entity, t, values)
+
+    def series_style(self, entity: str, *, label: str | None = None, series_color: Sequence[int] | None = None,
+                     thinning: bool | None = None, width: float | None = None) -> None:
+        """A scalar trace's style alone, as static data (:meth:`scalars`' options); with
+        :meth:`append_scalars`, a trace sent in parts."""
         policy = "off" if thinning is False else (UNTHINNED.get(entity.rsplit("/", 1)[-1]) if thinning is None
                                                    else None)
         style: dict[str, Any] = {}
@@ -298,7 +305,13 @@ class Recording:
             style["aggregation_policy"] = policy
         if style:
             self.stream.log(entity, _series_style(**style), static=True)
-        rr.send_columns(entity, indexes=[self._index(t)], columns=[_scalar_column(values)], recording=self.stream)
+
+    def append_scalars(self, entity: str, t: np.ndarray, values: np.ndarray) -> None:
+        """Send samples of a scalar trace without its style (times [s] and values of equal length): a part of
+        a trace streamed while the loop runs (:class:`milsim.arm_run.TraceStream`); the parts of a trace read
+        back as one (:func:`read_scalars`)."""
+        rr.send_columns(entity, indexes=[self._index(t)], columns=[_scalar_column(np.asarray(values, dtype=float))],
+                        recording=self.stream)
 
     def constant(self, entity: str, t0: float, t1: float, value: float, *, label: str | None = None,
                  series_color: Sequence[int] = LIMIT_COLOR) -> None:

@@ -16,6 +16,11 @@ it does not use; what it does use is inlined:
   per value, so the tick touches little new memory);
 - every object the tick uses bound once, as a local variable of the compiled function.
 
+Streaming (a run that records while it steps, :func:`milsim.loop.run_loop`'s ``on_block``): the ticks run
+in blocks, an inner loop over each block's ticks inside an outer loop over the blocks, and the callback is
+called between two blocks with the number of ticks done; a run without a callback is the plain single loop,
+so it pays nothing for it (not even a test a tick).
+
 The reference interpreter (:mod:`milsim.loop.reference`) computes the same ticks plainly; both give the
 same bits. :func:`tick_source` returns the source, to read what a run executes.
 """
@@ -75,19 +80,33 @@ def _stepper_code(stepper: ScalarStepper, prefix: str, inputs: list[str], output
 
 class Program:
     """A compiled tick loop: ``run(z0, n, n_z1) -> (columns, pose_ticks, pose_states, reason)``, the columns
-    an array (len(plan.columns), ticks run)."""
+    an array (len(plan.columns), ticks run).
 
-    def __init__(self, source: str, bindings: dict, states: dict, width: int):
+    A program compiled with ``streaming`` runs its ticks in blocks and takes ``run(..., on_block=f,
+    block_ticks=B)``: ``f(columns, stop)`` is called after every whole block of ``B`` ticks, with the full
+    (len(plan.columns), ticks) array and the ticks done (its rows up to ``stop`` are final)."""
+
+    def __init__(self, source: str, bindings: dict, states: dict, width: int, streaming: bool = False):
         self.source = source
+        self.streaming = streaming
         self._width = width
         self._states = states  # stepper -> the local names of its state
         namespace = dict(bindings)
         exec(_code(source), namespace)  # noqa: S102 - source generated here from names and floats
         self._run = namespace["run"]
 
-    def run(self, z0: list, n: list, n_z1: list | None):
+    def run(self, z0: list, n: list, n_z1: list | None, on_block=None, block_ticks: int = 0):
         columns = np.empty((self._width, len(z0)))
-        ticks, pose_t, pose_q, reason, finals = self._run(z0, n, n_z1, tuple(memoryview(c) for c in columns))
+        views = tuple(memoryview(c) for c in columns)
+        if self.streaming:
+            if on_block is None or block_ticks < 1:
+                raise ValueError("a streaming program needs on_block and block_ticks >= 1")
+            size = len(z0)
+            blocks = [(b, min(b + block_ticks, size)) for b in range(0, size, block_ticks)]
+            ticks, pose_t, pose_q, reason, finals = self._run(z0, n, n_z1, views, blocks,
+                                                              lambda stop: on_block(columns, stop))
+        else:
+            ticks, pose_t, pose_q, reason, finals = self._run(z0, n, n_z1, views)
         for (stepper, _), values in zip(self._states.items(), finals):
             stepper.reset(values)  # leave the stepper where the inlined recursion ended
         return columns[:, :ticks], pose_t, pose_q, reason
@@ -124,18 +143,19 @@ def _convert_then_delay(name: str, var: str, out: str, plan: Plan, bindings: dic
     return var
 
 
-def tick_source(plan: Plan) -> str:
-    """The source of the compiled tick loop of ``plan``."""
-    return _write(plan)[0]
+def tick_source(plan: Plan, streaming: bool = False) -> str:
+    """The source of the compiled tick loop of ``plan`` (in blocks with ``streaming``)."""
+    return _write(plan, streaming)[0]
 
 
-def compile_plan(plan: Plan) -> Program:
-    """Compile ``plan``'s tick loop (module docstring)."""
-    source, bindings, states = _write(plan)
-    return Program(source, bindings, states, len(plan.columns))
+def compile_plan(plan: Plan, streaming: bool = False) -> Program:
+    """Compile ``plan``'s tick loop (module docstring); ``streaming`` runs it in blocks with a callback
+    between them (:class:`Program`)."""
+    source, bindings, states = _write(plan, streaming)
+    return Program(source, bindings, states, len(plan.columns), streaming)
 
 
-def _write(plan: Plan):
+def _write(plan: Plan, streaming: bool = False):
     phys = plan.physical
     bindings: dict = {}
     setup: list[str] = []   # statements before the first tick (inside run)
@@ -245,21 +265,38 @@ def _write(plan: Plan):
         bindings[f"init_{xs[0]}"] = [float(v) for v in stepper.state]
         init.append(f"{', '.join(xs)}{',' if len(xs) == 1 else ''} = init_{xs[0]}")
     finals = ", ".join(f"[{', '.join(xs)}]" for xs in states.values())
-    inputs = "zip(range(len(z0)), z0, n, n_z1)" if plan.displacement_noise else "zip(range(len(z0)), z0, n)"
     loop_vars = "k, z0k, nk, nzk" if plan.displacement_noise else "k, z0k, nk"
+    if streaming:
+        inputs = ("zip(range(b0, b1), z0[b0:b1], n[b0:b1], n_z1[b0:b1])" if plan.displacement_noise
+                  else "zip(range(b0, b1), z0[b0:b1], n[b0:b1])")
+    else:
+        inputs = "zip(range(len(z0)), z0, n, n_z1)" if plan.displacement_noise else "zip(range(len(z0)), z0, n)"
     # every binding becomes a keyword default of run: a local variable of the tick (the fastest lookup)
     columns = ", ".join(f"col{i}" for i in range(len(plan.columns)))
-    lines = [f"def run(z0, n, n_z1, columns, *, {', '.join(f'{name}={name}' for name in bindings)}):",
+    args = "z0, n, n_z1, columns, blocks, on_block" if streaming else "z0, n, n_z1, columns"
+    lines = [f"def run({args}, *, {', '.join(f'{name}={name}' for name in bindings)}):",
              f"    {columns}, = columns", "    pose_t = []", "    pose_q = []", "    reason = None", "    k = -1"]
     lines += ["    " + s for s in init + setup]
     # Ctrl-C inside an interrupt scope ends the run at the interrupted tick (a tick that did not finish
     # is not counted); outside one it propagates (catching() is False). A try costs nothing per tick.
     bindings["catching"] = _catching
     bindings["INTERRUPTED"] = INTERRUPTED
+    if streaming:
+        lines.append("    streamed = 0")
     lines.append("    try:")
-    lines.append(f"        for {loop_vars} in {inputs}:")
-    lines += ["    " + _INDENT + s for s in body]
+    if streaming:
+        # a stop breaks the inner loop and skips its else, which hands a whole block to the callback; the
+        # ticks handed over count as done even if Ctrl-C lands in the callback
+        lines += ["        for b0, b1 in blocks:", f"            for {loop_vars} in {inputs}:"]
+        lines += ["    " + _INDENT + "    " + s for s in body]
+        lines += ["            else:", "                streamed = b1", "                on_block(b1)",
+                  "                continue", "            break"]
+    else:
+        lines.append(f"        for {loop_vars} in {inputs}:")
+        lines += ["    " + _INDENT + s for s in body]
     lines += ["    except KeyboardInterrupt:", "        if not catching():", "            raise",
               "        reason = INTERRUPTED", "        k = k - 1 if k >= 0 else -1"]
+    if streaming:
+        lines += ["        if k + 1 < streamed:", "            k = streamed - 1"]
     lines.append(f"    return k + 1, pose_t, pose_q, reason, ({finals}{',' if len(states) == 1 else ''})")
     return "\n".join(lines) + "\n", bindings, states

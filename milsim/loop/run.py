@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
-from typing import Mapping
+from typing import Callable, Mapping
 
 import numpy as np
 
@@ -17,7 +17,12 @@ from .interrupts import check_interrupt, note_interrupt
 from .plan import INTERRUPTED, make_plan
 from .reference import run_reference
 
-__all__ = ["LoopResult", "run_loop", "SIGNAL_UNITS"]
+__all__ = ["LoopResult", "run_loop", "SIGNAL_UNITS", "BlockCallback"]
+
+#: ``on_block(signals, start, stop)`` of :func:`run_loop`: ticks ``start`` to ``stop`` (exclusive) are done;
+#: ``signals`` maps every recorded column and the inputs (z0, n, n_z1) to its array over the whole run,
+#: final up to ``stop`` (the same arrays each call; slice them, do not keep a reference past the run).
+BlockCallback = Callable[[Mapping[str, np.ndarray], int, int], None]
 
 #: Units of the loop's own signals (the table in :mod:`milsim.loop`).
 SIGNAL_UNITS = {"z0": "m", "n": "N", "n_z1": "m", "f": "N", "z1": "m", "w": "N", "z1m": "m", "z1d": "m", "z1c": "m"}
@@ -74,7 +79,8 @@ def _series(values, name: str, size: int | None = None) -> np.ndarray:
 
 def run_loop(physical: PhysicalSubstructure, numerical: Stepper, compensator: Stepper,
              z0: np.ndarray, n: np.ndarray, config: LoopConfig = LoopConfig(), *,
-             n_z1: np.ndarray | None = None, monitors: Mapping[str, Monitor] | None = None) -> LoopResult:
+             n_z1: np.ndarray | None = None, monitors: Mapping[str, Monitor] | None = None,
+             on_block: BlockCallback | None = None, block_ticks: int = 4096) -> LoopResult:
     """Run a MiL test over the ticks of ``z0`` (the schedule in :mod:`milsim.loop`).
 
     Parameters
@@ -98,6 +104,15 @@ def run_loop(physical: PhysicalSubstructure, numerical: Stepper, compensator: St
         substructure's own fault check); a reason it returns stops the run. The physical substructure's
         own ``interlocks()`` (a mapping of the same kind, e.g. the rig's actuator capacity on z1c) are
         added, a monitor given here for the same signal replacing the interlock.
+    on_block : callable, optional
+        ``on_block(signals, start, stop)`` (:data:`BlockCallback`), called while the loop runs after every
+        ``block_ticks`` ticks, and once more after the last tick for the ticks not handed over yet (a run
+        that stops early: up to its stop), so that the ticks ``0 .. ticks`` reach it once each, in order,
+        before this returns (a recording streams the traces this way, :class:`milsim.arm_run.TraceStream`).
+        The ticks are the same bits with it or without; without it the loop has no blocks at all. The
+        reference interpreter (``LoopConfig(compiled=False)``) calls it once, after the run.
+    block_ticks : int
+        Ticks of a block (>= 1), with ``on_block``.
 
     Returns
     -------
@@ -110,6 +125,8 @@ def run_loop(physical: PhysicalSubstructure, numerical: Stepper, compensator: St
         raise ValueError(f"z0 and n must be 1-D arrays of equal length, got {z0.shape} and {n.shape}")
     ticks = z0.size
     noise_z1 = None if n_z1 is None else _series(n_z1, "n_z1", ticks)
+    if on_block is not None and not (isinstance(block_ticks, (int, np.integer)) and block_ticks >= 1):
+        raise ValueError(f"block_ticks must be an integer >= 1, got {block_ticks!r}")
     # the physical substructure's own interlocks (e.g. milsim.monitors.ActuatorCapacity) run in every loop
     interlocks = physical.interlocks() if hasattr(physical, "interlocks") else {}
     if interlocks:
@@ -121,7 +138,13 @@ def run_loop(physical: PhysicalSubstructure, numerical: Stepper, compensator: St
     compensator.reset()
     for _, monitor in plan.monitors:
         monitor.reset()
-    program = compile_plan(plan) if config.compiled else None
+    program = compile_plan(plan, streaming=on_block is not None) if config.compiled else None
+    done = [0]  # ticks handed to on_block
+    inputs = {"z0": z0, "n": n, **({"n_z1": noise_z1} if noise_z1 is not None else {})}
+
+    def hand_over(columns: np.ndarray, stop: int) -> None:
+        start, done[0] = done[0], stop  # counted first: a Ctrl-C inside on_block must not hand it over twice
+        on_block({**inputs, **dict(zip(plan.columns, columns))}, start, stop)
 
     z0_in, n_in = z0.tolist(), n.tolist()
     nz1_in = noise_z1.tolist() if noise_z1 is not None else None
@@ -131,7 +154,7 @@ def run_loop(physical: PhysicalSubstructure, numerical: Stepper, compensator: St
             z0_in = [0.0] * min(lag, ticks) + z0_in[:max(ticks - lag, 0)]
     start, start_cpu = time.perf_counter(), time.thread_time()
     if program is not None:
-        columns, pose_t, pose_q, reason = program.run(z0_in, n_in, nz1_in)
+        columns, pose_t, pose_q, reason = program.run(z0_in, n_in, nz1_in, hand_over, int(block_ticks))
     else:
         rows, pose_t, pose_q, reason = run_reference(plan, z0_in, n_in, nz1_in)
     wall, cpu = time.perf_counter() - start, time.thread_time() - start_cpu
@@ -141,6 +164,8 @@ def run_loop(physical: PhysicalSubstructure, numerical: Stepper, compensator: St
         width = len(plan.columns)
         columns = np.fromiter(rows, float, count=len(rows)).reshape(-1, width).T
     k = columns.shape[1]
+    if on_block is not None and k > done[0]:
+        hand_over(columns, k)  # the ticks of the last, partial block (a stop) or of the reference's run
     signals = {"z0": z0[:k], "n": n[:k]}
     if noise_z1 is not None:
         signals["n_z1"] = noise_z1[:k]
