@@ -8,7 +8,10 @@ Every ratio is measured within one run, because these machines are noisy:
   physics, in the loop's Python and in recording, and the ratios to bare physics stepping of the whole
   run and of the loop alone (``loop_ratio_to_bare_mj_step``; target <= 1.3), the latter also in CPU time
   (``loop_cpu_ratio_to_bare_mj_step``: on a machine whose cores other processes share, the wall-time ratio
-  grows with their load, the CPU-time ratio does not).
+  grows with their load, the CPU-time ratio does not). The recording's figures are what it adds to the
+  experiment's run, ``milsim run chirp``'s, against the same run without a recording
+  (``recording_over_loop``: added wall time over the loop's; target < 0.10; ``recording_cpu_s``: the added
+  CPU time of the process, every thread; :func:`bench_chirp`).
 - ``hinf_1dof``: the Appendix 4.1.1 H-infinity design with 20 starts.
 - ``hinf_multi``: the robust rig design (:mod:`milsim.compensators.hinf_robust`): 20 starts over its 20 plants.
 - ``engine_mount``: the 2-DOF engine-mount MiL loop (real-time factor, ratio to bare stepping).
@@ -88,12 +91,27 @@ def bench_rig(repeats: int = 3) -> dict:
 
 
 def bench_chirp(compensator: str = "hinf-rig", repeats: int = 3) -> dict:
-    """The 30 s chirp with rig noise and recording: shares of physics, loop and recording."""
+    """The 30 s chirp with rig noise: the loop against bare physics, and what the recording adds.
+
+    The loop's figures are :func:`milsim.experiments.chirp.run_one` (the loop, its reference and metrics;
+    best of ``repeats``). The recording's are what a user of ``milsim run chirp`` pays: the experiment's whole
+    run (``chirp.run``: the rig's cached characterisation, the run, its delay margin, its table and summary)
+    with a real :class:`milsim.recording.Recording` (its file, its layout, the traces streamed while the loop
+    runs, closed and flushed) against the same run with the
+    :class:`milsim.sweep.cases.NullRecording` a sweep's case runs with, interleaved, best of ``repeats`` each:
+    ``recording_wall_s`` their difference in wall time, ``recording_over_loop`` that over the loop's wall
+    time (target < 0.10), and ``recording_cpu_s`` the difference in the process's CPU time (every thread:
+    Rerun's file writer encodes on a thread of its own, so overlapping it with the loop moves its work to the
+    other core rather than removing it)."""
+    import contextlib
+    import sys
+
     from milsim.experiments import chirp
     from milsim.arm_rig import rig_config
     from milsim.characterisation import characterise
-    from milsim.recording import Recording
+    from milsim.recording import Recording, application_id
     from milsim.rig import Rig
+    from milsim.sweep.cases import NullRecording
 
     config = chirp.default_config().replace(compensator=compensator)
     base = rig_config(tick=config["tick"])
@@ -108,18 +126,38 @@ def bench_chirp(compensator: str = "hinf-rig", repeats: int = 3) -> dict:
     bare = bare_physics(rig.model, ticks, rig.substeps, repeats)
     bare_cpu = bare_physics(rig.model, ticks, rig.substeps, repeats, clock=time.thread_time)
     with tempfile.TemporaryDirectory() as tmp:
-        def record():
-            with Recording(Path(tmp) / "bench.rrd", blueprint=chirp.blueprint(config)) as rec:
-                chirp.record_run(rec, result, rig)
+        out = Path(tmp)
+        characterise(base, cache_dir=out / "characterisation")  # the experiment's cache, as a second run finds it
+        rrd = out / "chirp" / "chirp.rrd"
 
-        record_wall, _ = _best(record, repeats)
+        def experiment(recorded: bool) -> tuple[float, float]:
+            wall, cpu = time.perf_counter(), time.process_time()
+            if recorded:
+                recording = Recording(rrd, application_id=application_id("chirp"), blueprint=chirp.blueprint(config))
+            else:
+                recording = NullRecording(rrd)
+            with contextlib.redirect_stdout(sys.stderr):  # the monitors' warnings stay off the JSON
+                chirp.run(config, recording)
+            recording.close()
+            return time.perf_counter() - wall, time.process_time() - cpu
+
+        experiment(True), experiment(False)  # warm: the first recording of a process opens Rerun's machinery
+        timings = {True: [], False: []}
+        for _ in range(repeats):
+            for recorded in (False, True):
+                timings[recorded].append(experiment(recorded))
+    null_wall, real_wall = (min(w for w, _ in timings[k]) for k in (False, True))
+    null_cpu, real_cpu = (min(c for _, c in timings[k]) for k in (False, True))
+    record_wall, record_cpu = real_wall - null_wall, real_cpu - null_cpu
     total = run_wall + record_wall
     sim = ticks * rig.tick
     return {"compensator": compensator, "simulated_s": sim, "wall_s": total, "real_time_factor": sim / total,
             "loop_wall_s": loop_wall, "reference_and_metrics_wall_s": run_wall - loop_wall,
-            "recording_wall_s": record_wall, "bare_mj_step_s": bare,
+            "experiment_wall_s": null_wall, "experiment_recorded_wall_s": real_wall,
+            "recording_wall_s": record_wall, "recording_cpu_s": record_cpu, "bare_mj_step_s": bare,
             "share_physics": bare / total, "share_loop_python": (total - bare - record_wall) / total,
             "share_recording": record_wall / total, "recording_over_loop": record_wall / loop_wall,
+            "recording_cpu_over_loop": record_cpu / loop_cpu,
             "ratio_to_bare_mj_step": total / bare, "loop_ratio_to_bare_mj_step": loop_wall / bare,
             "loop_cpu_ratio_to_bare_mj_step": loop_cpu / bare_cpu,
             "loop_us_per_tick": 1e6 * (loop_wall - bare) / ticks}
