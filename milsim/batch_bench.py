@@ -6,7 +6,10 @@ measured within one run, because the machines are shared:
   (replayed), as many ticks with the same substeps and stage.
   ``loop_throughput_ratio`` (rig-ticks a second of the lockstep loop over bare stepping's; target >= 0.8
   at N >= 64; a rig that stops early counts only its ticks) compares the ticks alone;
-  ``run_throughput_ratio`` adds the settling (10 s a rig, all distinct here) and the results.
+  ``run_throughput_ratio`` adds the settling (10 s a rig, all distinct here), the set-up and the results to
+  the time but counts only the test's ticks; ``run_throughput_ratio_settling_counted`` counts the settling's
+  physics steps too (as ticks of ``substeps`` steps), which a sweep must run on every distinct rig: that is
+  the whole run's physics over the whole run's time, against bare stepping's.
   The two are timed alternately, best of ``repeats``, so that a change of the machine's load hits both.
 - :func:`linear_plants`: vRTHS runs vectorised over perturbed plants (:func:`milsim.rths_batch.simulate_many`):
   plant-seconds per wall second (target 5000), the ticks alone and with the per-run setup.
@@ -113,11 +116,13 @@ def chirp_lockstep(blocks: Mapping[str, DiscreteSS], *, n: int = 64, nthread: in
         best_bare = min(best_bare, bare.run(demands, substeps))
     tick = templates[0].tick
     bare_rate = n * ticks / best_bare  # rig-ticks per second
+    settle_ticks = n * int(round(cases[0].rig.settle_time / lead.model.opt.timestep)) / substeps
     return {"rigs": n, "threads": nthread, "ticks": ticks, "completed": completed, "compensators": names,
             "rig_ticks_run": run_ticks, "bare_batch_step_s": best_bare, "lockstep_loop_s": best_loop,
             "lockstep_run_s": best_run, "bare_us_per_simulation_step": 1e6 * best_bare / (n * ticks * substeps),
             "loop_throughput_ratio": run_ticks / best_loop / bare_rate,
             "run_throughput_ratio": run_ticks / best_run / bare_rate,
+            "run_throughput_ratio_settling_counted": (run_ticks + settle_ticks) / best_run / bare_rate,
             "rig_seconds_per_wall_s": run_ticks * tick / best_loop,
             "rig_seconds_per_wall_s_with_settling": run_ticks * tick / best_run,
             "bare_rig_seconds_per_wall_s": bare_rate * tick}

@@ -146,18 +146,32 @@ class _Interlocks:
             raise ValueError("the rigs' actuator-capacity interlocks must have the same number of lags")
         self.stages, order = stages.pop()
         self.alphas = [np.array([m.alphas[i] for m in monitors]) for i in range(self.stages)]
-        # an all-pole actuator model in phase variables (ActuatorCapacity's den): its rows, summed as it sums
-        self.ad = None if order is None else [[np.array([m.ad[i][j] for m in monitors]) for j in range(order)]
-                                              for i in range(order)]
-        self.bd = None if order is None else [np.array([m.bd[i] for m in monitors]) for i in range(order)]
-        self.y = [np.zeros(n) for _ in range(max(self.stages, order or 0, 1))]
+        # an all-pole actuator model in phase variables (ActuatorCapacity's den), all rows at once:
+        # ad[i, j] the coefficient of y[j] in row i, (order, order, n); each row summed left to right, as the
+        # monitor sums it (milsim.monitors._row), with the input term last
+        self.order = order
+        if order is not None:
+            self.ad = np.array([[[m.ad[i][j] for m in monitors] for j in range(order)] for i in range(order)])
+            self.bd = np.array([[m.bd[i] for m in monitors] for i in range(order)])
+            self.ad_cols = [np.ascontiguousarray(self.ad[:, j]) for j in range(order)]
+            self.y = np.zeros((order, n))
+            self._new = np.zeros((order, n))
+            self._term = np.zeros((order, n))
+        else:
+            self.ad = self.bd = None
+            self.y = np.zeros((max(self.stages, 1), n))
         self.d = np.zeros(n)
         self.scratch = np.zeros(n)
         self.x_warn = np.array([m._x_warn for m in monitors])
         self.dx_warn = np.array([m._dx_warn for m in monitors])
+        self.x_abort = np.array([m._x_abort for m in monitors])
+        self.dx_abort = np.array([m._dx_abort for m in monitors])
         self.x_low, self.dx_low = float(self.x_warn.min()), float(self.dx_warn.min())
         for m in monitors:
             m.reset()
+        # whether each rig's monitor has given its one stroke / velocity warning (ActuatorCapacity._warn)
+        self.warned_x = np.zeros(n, dtype=bool)
+        self.warned_dx = np.zeros(n, dtype=bool)
 
     @staticmethod
     def of(rigs: list[Rig], which: list[int]) -> "_Interlocks | None":
@@ -176,20 +190,20 @@ class _Interlocks:
             monitors.append(monitor)
         return _Interlocks(monitors)
 
-    def step(self, z1c: np.ndarray) -> bool:
-        """Advance the lags by this tick's demand; True if some rig is outside its warn box."""
+    def step(self, z1c: np.ndarray, z1c_max: float, z1c_min: float) -> bool:
+        """Advance the lags by this tick's demand (whose largest and smallest values are given); True if some
+        rig is outside its warn box."""
         d = self.d
         if self.ad is not None:
-            y = self.y
-            new = []
-            for a, b in zip(self.ad, self.bd):
-                total = a[0] * y[0]
-                for c, v in zip(a[1:], y[1:]):
-                    total = total + c * v
-                new.append(total + b * z1c)
+            y, new, term = self.y, self._new, self._term
+            np.multiply(self.ad_cols[0], y[0], out=new)
+            for j in range(1, self.order):
+                np.multiply(self.ad_cols[j], y[j], out=term)
+                new += term
+            np.multiply(self.bd, z1c, out=term)
+            new += term
             np.subtract(new[0], y[0], out=d)
-            for yi, ni in zip(y, new):
-                np.copyto(yi, ni)
+            self.y, self._new = new, y
         elif self.stages:
             u = z1c
             for a, y in zip(self.alphas, self.y):
@@ -200,7 +214,23 @@ class _Interlocks:
         else:
             np.subtract(z1c, self.y[0], out=d)
             np.copyto(self.y[0], z1c)
-        return not (np.abs(z1c).max() <= self.x_low and np.abs(d).max() <= self.dx_low)
+        # NaN compares false: a NaN demand or lag is outside the box
+        return not (z1c_max <= self.x_low and z1c_min >= -self.x_low
+                    and d.max() <= self.dx_low and d.min() >= -self.dx_low)
+
+    def stop(self, rigs: np.ndarray) -> None:
+        """Rigs that stopped: their demand is 0 from now on, their lags too."""
+        self.y[:, rigs] = 0.0
+
+    def candidates(self, z1c: np.ndarray) -> np.ndarray:
+        """The rigs whose monitor must examine this tick (a boolean mask): above an abort level, or above a
+        warn level whose one warning it has not given yet. For any other rig ``examine`` returns None and
+        records nothing, so it is not called."""
+        x, dx = np.abs(z1c), np.abs(self.d)
+        over_x, over_dx = x > self.x_warn, dx > self.dx_warn
+        # NaN: not over any level, as examine's own comparisons (and the demand's divergence check stops it)
+        return ((over_x & ~self.warned_x) | (over_dx & ~self.warned_dx)
+                | (x > self.x_abort) | (dx > self.dx_abort))
 
     def check(self, i: int, k: int, z1c: float) -> str | None:
         """Rig i's monitor on this tick (the compiled loop's ``examine`` call outside the warn box)."""
@@ -209,7 +239,10 @@ class _Interlocks:
             return None
         monitor = self.monitors[i]
         monitor.k = k
-        return monitor.examine(z1c, d)
+        reason = monitor.examine(z1c, d)
+        self.warned_x[i] = monitor._warned["stroke"]
+        self.warned_dx[i] = monitor._warned["velocity"]
+        return reason
 
 
 def _templates(cases: Sequence[LockstepCase]) -> tuple[list[Rig], list[int], list[RigConfig]]:
@@ -439,13 +472,16 @@ def run_lockstep(cases: Sequence[LockstepCase], *, nthread: int = 0, record: Seq
             if stopped is not None:
                 x[stopped] = 0.0
             nan_check = act0.sum()
-            watch = interlocks is not None and interlocks.step(z1c)
-            flagged = (not np.abs(z1c).max() < DEMAND_LIMIT or es_col.any() or nan_check != nan_check
-                       or not np.abs(x).max() <= limit_low or warned.any())
+            z1c_max, z1c_min = z1c.max(), z1c.min()
+            watch = interlocks is not None and interlocks.step(z1c, z1c_max, z1c_min)
+            # NaN compares false: a NaN demand or displacement flags the tick
+            flagged = (not (z1c_max < DEMAND_LIMIT and z1c_min > -DEMAND_LIMIT) or es_col.any()
+                       or nan_check != nan_check or not (x.max() <= limit_low and x.min() >= -limit_low)
+                       or warned.any())
             done = stops_at.get(k + 1)
             if flagged or watch or done is not None:
                 newly = _stop_rigs(k, z1c, x, limit, es_col, act0, warned, active, reasons, rigs, which, batch,
-                                   flagged, done, interlocks if watch else None)
+                                   flagged, done, interlocks if watch else None, (sd, ps, act))
                 if newly.size:
                     ends[newly] = k + 1
                     for i in newly.tolist():
@@ -457,8 +493,7 @@ def run_lockstep(cases: Sequence[LockstepCase], *, nthread: int = 0, record: Seq
                     act0[newly] = 0.0
                     warned[newly] = 0
                     if interlocks is not None:  # its demand is 0 from now on: its lags too
-                        for y in interlocks.y:
-                            y[newly] = 0.0
+                        interlocks.stop(newly)
                     if not active.any():
                         break
                     ids = np.flatnonzero(active).astype(np.int32)
@@ -539,30 +574,33 @@ def _settle(batch, rigs: list[Rig], which: list[int], configs: list[RigConfig], 
 
 
 def _stop_rigs(k, z1c, x, limit, es_col, act0, warned, active, reasons, rigs, which, batch, flagged,
-               done, interlocks=None) -> np.ndarray:
+               done, interlocks=None, fields=None) -> np.ndarray:
     """The rigs that stop at tick k, in the loop's order of checks: the demand's divergence, then the rig's
     own fault (its :meth:`Rig.fault`, run on a copy of the rig's values), then its interlocks, then the end of
-    its input."""
+    its input. Only a tick flagged by the loop's reductions runs the fault checks (no rig has a fault
+    otherwise), on the rigs its reductions point at; the interlocks examine only their
+    :meth:`_Interlocks.candidates`."""
     newly = []
     if flagged or interlocks is not None:
-        suspects = np.zeros(len(active), dtype=bool)
+        faulty = np.zeros(len(active), dtype=bool)
         if flagged:
-            suspects |= (~(np.abs(z1c) < DEMAND_LIMIT) | (es_col != 0.0) | (act0 != act0) | ~(np.abs(x) <= limit)
-                         | warned.any(axis=1))
-        if interlocks is not None:
-            suspects |= ~((np.abs(z1c) <= interlocks.x_warn) & (np.abs(interlocks.d) <= interlocks.dx_warn))
-        sd, ps, act = batch.bind("sensordata"), batch.bind("plugin_state"), batch.bind("act")
-        for i in np.flatnonzero(suspects & active).tolist():
-            if not -DEMAND_LIMIT < z1c[i] < DEMAND_LIMIT:
-                reason = DIVERGENCE
-            else:
-                rig = rigs[which[i]]
-                rig.data.sensordata[:] = sd[i]
-                rig.data.plugin_state[:] = ps[i]
-                rig.data.act[:] = act[i]
-                rig.data.warning.number[:] = batch.warning[i, :, 1]
-                reason = rig.fault()
-            if reason is None and interlocks is not None:
+            faulty = (~(np.abs(z1c) < DEMAND_LIMIT) | (es_col != 0.0) | (act0 != act0) | ~(np.abs(x) <= limit)
+                      | warned.any(axis=1))
+        examined = interlocks.candidates(z1c) if interlocks is not None else np.zeros(len(active), dtype=bool)
+        sd, ps, act = fields if fields is not None else (batch.bind(f) for f in ("sensordata", "plugin_state", "act"))
+        for i in np.flatnonzero((faulty | examined) & active).tolist():
+            reason = None
+            if faulty[i]:
+                if not -DEMAND_LIMIT < z1c[i] < DEMAND_LIMIT:
+                    reason = DIVERGENCE
+                else:
+                    rig = rigs[which[i]]
+                    rig.data.sensordata[:] = sd[i]
+                    rig.data.plugin_state[:] = ps[i]
+                    rig.data.act[:] = act[i]
+                    rig.data.warning.number[:] = batch.warning[i, :, 1]
+                    reason = rig.fault()
+            if reason is None and examined[i]:
                 reason = interlocks.check(i, k, float(z1c[i]))
             if reason is not None:
                 reasons[i] = reason

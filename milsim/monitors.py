@@ -130,7 +130,7 @@ class ActuatorCapacity:
         if den is not None:
             if lags:
                 raise ValueError(f"{name}: give lag or den, not both")
-            self.den, self.ad, self.bd = _phase_variables(den, self.tick, name)
+            self.den, self.ad, self.bd = _phase_variables(tuple(den), self.tick, name)
         self._dx_abort = self.abort * self.velocity * self.tick / self.alpha
         self._dx_warn = self.warn * self.velocity * self.tick / self.alpha
         self.reset()
@@ -222,9 +222,11 @@ def _row(a, y) -> float:
     return total
 
 
-def _phase_variables(den, tick: float, name: str):
+@functools.lru_cache(maxsize=64)
+def _phase_variables(den: tuple, tick: float, name: str):
     """A(s) = a0 / den(s) (``den`` descending, degree n >= 2) as x = (y, y', ..., y^(n-1)), discretised
-    exactly (zero-order hold) at ``tick``: (den, ad, bd) with ad, bd as tuples of floats."""
+    exactly (zero-order hold) at ``tick``: (den, ad, bd) with ad, bd as tuples of floats. Cached: every
+    rig of a sweep has the same A(s) and tick, and the matrix exponential costs about 5 ms."""
     import scipy.linalg
 
     den = tuple(float(c) for c in den)
