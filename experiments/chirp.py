@@ -152,8 +152,9 @@ def _single_layout(run) -> rrb.Blueprint:
     return layouts.single_run(arm_view(), ranges={k: layouts.value_range(v) for k, v in _view_arrays(run).items()})
 
 
-def _compare_layout(runs: list, table: list[dict]) -> rrb.Blueprint:
-    """The compare layout once the runs are known: failed runs apart, y-ranges from the completed ones."""
+def _compare_layout(runs: list, table_columns: list[str] | None) -> rrb.Blueprint:
+    """The compare layout once the runs are known: failed runs apart, y-ranges from the completed ones, the
+    table's columns."""
     failed = {branch(r.compensator): r.status for r in runs if r.status != "completed"}
     done = [r for r in runs if r.status == "completed" and r.loop is not None]
     views = [_view_arrays(r) for r in done]
@@ -163,7 +164,7 @@ def _compare_layout(runs: list, table: list[dict]) -> rrb.Blueprint:
     ran = [r for r in runs if branch(r.compensator) in failed and r.loop is not None]
     longest = branch(max(ran, key=lambda r: r.loop.ticks).compensator) if ran else None
     return layouts.compare([branch(r.compensator) for r in runs], failed=failed, ranges=ranges,
-                           table_columns=list(table[0]) if table else None, failed_reference=longest)
+                           table_columns=table_columns, failed_reference=longest)
 
 
 def noise_model(config: ChirpConfig):
@@ -340,6 +341,12 @@ def run(config: ChirpConfig, recording: Recording) -> ExperimentResult:
             runs.append(result)
             progress.advance(note=name)
     table = [table_row(r) for r in runs]
+    # the layout is known now (the margins only add a column): into the file while the margins are computed
+    if config.compare:
+        columns = [c for c in table[0] if c != "status"] + [DELAY_MARGIN_COLUMN, "status"] if table else None
+        recording.send_blueprint(_compare_layout(runs, columns), final=True)
+    else:
+        recording.send_blueprint(_single_layout(runs[0]), final=True)
     margins, margin_source = delay_margins(config, names, char, options)
     for row, r in zip(table, runs):
         margin = margins[r.compensator]
@@ -361,10 +368,8 @@ def run(config: ChirpConfig, recording: Recording) -> ExperimentResult:
         notes += [f"failed test: {f}" for f in failed]
         result = ExperimentResult(NAME, table, results, notes=notes)
         recording.table("table", table)
-        recording.send_blueprint(_compare_layout(runs, table))
     else:
         result = ExperimentResult(NAME, table, results, completed=not failed, reason="; ".join(failed) or None,
                                   notes=notes)
-        recording.send_blueprint(_single_layout(runs[0]))
     recording.summary(NAME, config, result)
     return result

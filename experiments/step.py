@@ -78,6 +78,8 @@ def step_figures(t: np.ndarray, y: np.ndarray, start: float, final: float) -> tu
 
 def run(config: StepConfig, recording: Recording) -> ExperimentResult:
     config = StepConfig.coerce(config)
+    # the layout does not depend on the run: into the file now, on its own thread, while the test runs
+    recording.send_blueprint(blueprint(config), final=True)
     try:
         validate(config)
     except CompensatorSpecError:

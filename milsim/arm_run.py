@@ -330,10 +330,10 @@ TRACES = {"z0": ("mm", 1e3), "z1d": ("mm", 1e3), "z1c": ("mm", 1e3), "z1": ("mm"
           "P2": ("bar", 1e-5)}
 #: The traces the loop itself records (the others are computed after it).
 LOOP_TRACES = ("z0", "z1d", "z1c", "z1", "f", "n", "u", "P1", "P2")
-#: Simulated time [s] of a streamed block (our choice, measured with ``milsim bench --only chirp``: a send costs
-#: about 0.1 ms of the loop's thread besides its rows, so blocks of 4 s keep the 30 s chirp's 9 traces at 70
-#: sends, and the file writer has one block left to encode after the loop).
-STREAM_BLOCK_S = 4.0
+#: Simulated time [s] of a streamed block (our choice: a send costs 0.1-0.2 ms of the loop's thread besides its
+#: rows, so blocks of 8 s keep the 31 s chirp's 9 traces at 36 sends; the file writer is left with the last
+#: block, about 5 ms of its work, which it does while the reference and metrics are computed).
+STREAM_BLOCK_S = 8.0
 
 
 def _trace_style(key: str, prefix: str, index: int) -> tuple[str, tuple[int, ...]]:

@@ -23,10 +23,15 @@ Live viewing (Rerun's script conventions, beside the .rrd file): :func:`add_view
 
 Cost: what a recording costs is nearly all Rerun's own per-row work. A 30 s chirp at 1 kHz sends 11 traces of
 31 000 rows; Rerun 0.41 stores each row with a 16-byte row id, an 8-byte time and a 4-byte offset beside its
-8-byte value, and its file writer LZ4-compresses them on a thread of its own: about 0.11 us a row, 35-40 ms
-for the run on this project's machine, against 40-47 ms for the whole recording (traces, styles, the rig in
-3D, the layout). The styles and the row offsets are built once (:func:`_series_style`, :func:`_scalar_column`)
-and the layout is serialised once, at the end, while the writer still encodes the traces.
+8-byte value, and its file writer LZ4-compresses them on a thread of its own, 25-30 ms for the run. So that this
+work overlaps the run instead of being waited for at the end, the experiments stream the loop's own traces
+while the loop runs (:class:`milsim.arm_run.TraceStream`, in 8 s blocks: :meth:`append_scalars` after
+:meth:`series_style`), send what is computed after the loop before the work that does not need the recording
+(the delay margins), and hand the final layout to a thread of its own (``send_blueprint(..., final=True)``:
+serialising a layout is mostly Rerun's waits on its threads); :meth:`close` then only waits for the last of
+it. ``milsim bench --only chirp`` measures what the recording adds to the experiment's run
+(``recording_over_loop``, and the process's added CPU time, which the overlap moves to the other core rather
+than removing). The styles and the row offsets are built once (:func:`_series_style`, :func:`_scalar_column`).
 
 Recordings are read back with :func:`read_scalars` and :func:`read_entities` (tests, post-processing).
 """
@@ -35,6 +40,7 @@ from __future__ import annotations
 
 import functools
 import math
+import threading
 import time
 import uuid
 from dataclasses import dataclass
@@ -242,6 +248,8 @@ class Recording:
             self._pending_blueprint = False
         self._closed = False
         self._index_cache: tuple[np.ndarray, rr.TimeColumn] | None = None
+        self._layout_thread: threading.Thread | None = None
+        self._layout_error: BaseException | None = None
 
     def _live_sink(self):
         v = self.viewer
@@ -264,14 +272,39 @@ class Recording:
         return self._index_cache[1]
 
     # ------------------------------------------------------------------ layout
-    def send_blueprint(self, blueprint: rrb.Blueprint) -> None:
+    def send_blueprint(self, blueprint: rrb.Blueprint, *, final: bool = False) -> None:
         """Replace the recording's layout (made active and default): at once in a live viewer, in the file
-        when the recording closes."""
+        when the recording closes.
+
+        ``final``: the experiment will not refine it again, so it goes into the file now, on a thread of its
+        own (serialising a layout is mostly Rerun's waits on its threads, which then overlap the
+        experiment's remaining work, e.g. the delay margins); :meth:`close` waits for it. A layout sent
+        after it still replaces it (the last one sent is the active and default one)."""
         self.blueprint = blueprint
         if self.viewer.live:
             rr.send_blueprint(blueprint, make_active=True, make_default=True, recording=self.stream)
+        elif final:
+            self._join_layout()
+            self._pending_blueprint = False
+            self._layout_thread = threading.Thread(target=self._send_layout, args=(blueprint,),
+                                                   name="milsim-layout", daemon=True)
+            self._layout_thread.start()
         else:
             self._pending_blueprint = True
+
+    def _send_layout(self, blueprint: rrb.Blueprint) -> None:
+        try:
+            rr.send_blueprint(blueprint, make_active=True, make_default=True, recording=self.stream)
+        except BaseException as exc:  # noqa: BLE001 - raised again by close, on the caller's thread
+            self._layout_error = exc
+
+    def _join_layout(self) -> None:
+        thread, self._layout_thread = self._layout_thread, None
+        if thread is not None:
+            thread.join()
+        error, self._layout_error = self._layout_error, None
+        if error is not None:
+            raise error
 
     # ------------------------------------------------------------------ data
     def scalars(self, entity: str, t: np.ndarray, values: np.ndarray, *, label: str | None = None,
@@ -377,6 +410,7 @@ class Recording:
         A live viewer that cannot be reached does not hold the run: after :data:`LIVE_FLUSH_TIMEOUT` the
         recording is finished without it (the file is complete either way)."""
         if not self._closed:
+            self._join_layout()
             if self._pending_blueprint:
                 rr.send_blueprint(self.blueprint, make_active=True, make_default=True, recording=self.stream)
                 self._pending_blueprint = False
