@@ -169,7 +169,7 @@ class Buffers {
   }
   // A writable C-contiguous float64 (or int32) array of exactly `count` elements, or nullptr with an error.
   template <typename T>
-  T* Get(PyObject* object, Py_ssize_t count, const char* name, const char* format) {
+  T* Get(PyObject* object, Py_ssize_t count, const char* name, const char* format, bool at_least = false) {
     Py_buffer view;
     if (PyObject_GetBuffer(object, &view, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | PyBUF_WRITABLE) != 0) {
       PyErr_Format(PyExc_TypeError, "%s must be a writable C-contiguous array", name);
@@ -177,8 +177,11 @@ class Buffers {
     }
     held_.push_back(view);
     if (view.itemsize != static_cast<Py_ssize_t>(sizeof(T)) || view.format == nullptr ||
-        std::strcmp(view.format, format) != 0 || view.len != count * static_cast<Py_ssize_t>(sizeof(T))) {
-      PyErr_Format(PyExc_ValueError, "%s must hold %zd elements of format %s", name, count, format);
+        std::strcmp(view.format, format) != 0 ||
+        (at_least ? view.len < count * static_cast<Py_ssize_t>(sizeof(T))
+                  : view.len != count * static_cast<Py_ssize_t>(sizeof(T)))) {
+      PyErr_Format(PyExc_ValueError, "%s must hold %s%zd elements of format %s", name, at_least ? "at least " : "",
+                   count, format);
       return nullptr;
     }
     return static_cast<T*>(view.buf);
@@ -236,15 +239,32 @@ bool ParseConvert(PyObject* tuple, Convert* conv) {
   return true;
 }
 
+// What a call keeps of its ticks (settings' mode).
+enum Mode { kTraces = 0, kTracesAll = 1, kReduce = 2 };
+
+// The per-run sums the reduced mode keeps (kReduce; rows of `sums`, then of `peaks`), x_t1 the target's floor 1,
+// x_m the measured displacement, y the monolithic reference, e2 = x_m - x_t1, e4 = x_m - y1, e6 = x_t2 - y2,
+// e7 = x_t3 - y3 (milsim.metrics.rths_criteria's errors): sums of x_t1, x_t1^2, x_m, x_m^2, e2, e2^2, e4, e4^2,
+// e6, e6^2, e7, e7^2; peaks max |x_t1|, |e2|, |e4|, |e6|, |e7|. Beside them, for J1's correlation at the lags
+// l = 0..L: cross[l] = sum of x_m[k] x_t1[k - l], the first L values of x_m (head) and the last L + 1 of x_t1
+// (ring, at k mod (L + 1)).
+constexpr long kSums = 12, kPeaks = 5;
+
 // The ticks of one call (Run's loop), compiled for AVX-512, AVX2 and baseline x86-64, chosen at load time.
 struct Loop {
-  long k0, ticks, n, lo, hi, lag, extras;
-  int derivative, record_all;
+  long k0, k_end, ticks, n, lo, hi, lag, extras;
+  int derivative, mode;
   double tick, demand_limit, x_limit, capacity;
   const Bank *numerical, *prefilter, *pi, *plant;
   const Convert *conv_f, *conv_z1, *conv_z1d, *conv_z1c, *inner_da, *inner_ad;
   const double *z0, *noise_x, *noise_f, *ke, *ce, *me;
+  long noise_base, noise_k_stride, noise_i_stride;  // noise of run i at tick k: [(k - base) * k_stride + i * i_stride]
   double *rec, *x, *f, *f_act, *dx, *observed, *peak, *ring, *w, *x_old;
+  // kReduce: the planes of the tick (8, n), the reference (ticks, 3), the sums (module comment above)
+  double* tick_planes;
+  const double* reference;
+  double *sums, *peaks, *cross, *head, *xt_ring;
+  long max_lag, xt1_extra;  // x_t1: the numerical substructure's extra output xt1_extra, or z1d when < 0
 };
 
 // Division by tick: a multiplication by 1 / tick where that is exact (a power of two, e.g. 1/4096 s), which
@@ -254,10 +274,47 @@ inline bool PowerOfTwo(double value) {
   return value > 0.0 && std::frexp(value, &exponent) == 0.5;
 }
 
+// One tick's reduction (kReduce) of the runs lo..hi-1: the sums, peaks and J1's cross sums (Loop's comment).
+// Each sum adds one term a tick, in tick order, whatever the tile or the vector width.
+inline void Reduce(const Loop& a, long k, const double* __restrict xt1, const double* __restrict xt2,
+                   const double* __restrict xt3, const double* __restrict xm) {
+  const long n = a.n, lo = a.lo, hi = a.hi, lags = a.max_lag;
+  const double y1 = a.reference[3 * k], y2 = a.reference[3 * k + 1], y3 = a.reference[3 * k + 2];
+  double* s = a.sums;
+  double* p = a.peaks;
+  for (long i = lo; i < hi; ++i) {
+    const double m = xm[i], r = xt1[i];
+    const double e2 = m - r, e4 = m - y1, e6 = xt2[i] - y2, e7 = xt3[i] - y3;
+    s[i] += r;
+    s[n + i] += r * r;
+    s[2 * n + i] += m;
+    s[3 * n + i] += m * m;
+    s[4 * n + i] += e2;
+    s[5 * n + i] += e2 * e2;
+    s[6 * n + i] += e4;
+    s[7 * n + i] += e4 * e4;
+    s[8 * n + i] += e6;
+    s[9 * n + i] += e6 * e6;
+    s[10 * n + i] += e7;
+    s[11 * n + i] += e7 * e7;
+    const double v[kPeaks] = {std::fabs(r), std::fabs(e2), std::fabs(e4), std::fabs(e6), std::fabs(e7)};
+    for (long q = 0; q < kPeaks; ++q) p[q * n + i] = v[q] > p[q * n + i] ? v[q] : p[q * n + i];
+  }
+  const long slots = lags + 1;
+  std::memcpy(a.xt_ring + (k % slots) * n + lo, xt1 + lo, sizeof(double) * (hi - lo));
+  if (k < lags) std::memcpy(a.head + k * n + lo, xm + lo, sizeof(double) * (hi - lo));
+  const long top = k < lags ? k : lags;
+  for (long l = 0; l <= top; ++l) {
+    const double* __restrict past = a.xt_ring + ((k - l) % slots) * n;
+    double* __restrict c = a.cross + l * n;
+    for (long i = lo; i < hi; ++i) c[i] += xm[i] * past[i];
+  }
+}
+
 __attribute__((target_clones("avx512f", "avx2", "default")))
 long RunTicks(const Loop& a, long* ring_pos, bool* flagged_out) {
   const long ticks = a.ticks, n = a.n, lo = a.lo, hi = a.hi, lag = a.lag, extras = a.extras;
-  const int derivative = a.derivative, record_all = a.record_all;
+  const int derivative = a.derivative, mode = a.mode;
   const double tick = a.tick, demand_limit = a.demand_limit, x_limit = a.x_limit, capacity = a.capacity;
   const Bank &numerical = *a.numerical, &prefilter = *a.prefilter, &pi = *a.pi, &plant = *a.plant;
   const Convert &conv_f = *a.conv_f, &conv_z1 = *a.conv_z1, &conv_z1d = *a.conv_z1d, &conv_z1c = *a.conv_z1c,
@@ -265,21 +322,28 @@ long RunTicks(const Loop& a, long* ring_pos, bool* flagged_out) {
   const double *z0 = a.z0, *noise_x = a.noise_x, *noise_f = a.noise_f, *ke = a.ke, *ce = a.ce, *me = a.me;
   double *rec = a.rec, *x = a.x, *f = a.f, *f_act = a.f_act, *dx = a.dx, *observed = a.observed, *peak = a.peak;
   double *ring = a.ring, *w = a.w, *x_old = a.x_old;
+  const long nk = a.noise_k_stride, ni = a.noise_i_stride;
   const bool exact_rate = PowerOfTwo(tick);
+  const bool reduce = mode == kReduce;
   const double rate = 1.0 / tick;
   long pos = *ring_pos;
-  auto plane = [&](long p, long k) { return rec + (p * ticks + k) * n; };
+  // a trace plane's row at tick k, or (kReduce) the tick's own row, overwritten each tick
+  auto plane = [&](long p, long k) { return reduce ? a.tick_planes + p * n : rec + (p * ticks + k) * n; };
   long k = a.k0;
   bool flagged = false;
-  for (; k < ticks; ++k) {
+  for (; k < a.k_end; ++k) {
     // 1 sense (the plant's state at t_k), 2 w and z1m
-    if (record_all) {  // f and z1 at the tick (the results read neither: the caller may leave them out)
+    if (mode == kTracesAll) {  // f and z1 at the tick (the results read neither: the caller may leave them out)
       std::memcpy(plane(0, k) + lo, f + lo, sizeof(double) * (hi - lo));
       std::memcpy(plane(1, k) + lo, x + lo, sizeof(double) * (hi - lo));
     }
-    std::memcpy(plane(7, k) + lo, observed + lo, sizeof(double) * (hi - lo));
-    const double* nf = noise_f + k * n;
-    for (long i = lo; i < hi; ++i) w[i] = f[i] + nf[i];
+    if (!reduce) std::memcpy(plane(7, k) + lo, observed + lo, sizeof(double) * (hi - lo));
+    const double* nf = noise_f + (k - a.noise_base) * nk;
+    if (ni == 1) {
+      for (long i = lo; i < hi; ++i) w[i] = f[i] + nf[i];
+    } else {
+      for (long i = lo; i < hi; ++i) w[i] = f[i] + nf[i * ni];
+    }
     conv_f.Apply(w, lo, hi);
     if (lag > 0) {
       double* slot = ring + pos * n;
@@ -290,10 +354,14 @@ long RunTicks(const Loop& a, long* ring_pos, bool* flagged_out) {
       }
       pos = (pos + 1) % lag;
     }
-    std::memcpy(plane(4, k) + lo, w + lo, sizeof(double) * (hi - lo));
+    if (!reduce) std::memcpy(plane(4, k) + lo, w + lo, sizeof(double) * (hi - lo));
     double* z1m = plane(5, k);
-    const double* nxk = noise_x + k * n;
-    for (long i = lo; i < hi; ++i) z1m[i] = x[i] + nxk[i];
+    const double* nxk = noise_x + (k - a.noise_base) * nk;
+    if (ni == 1) {
+      for (long i = lo; i < hi; ++i) z1m[i] = x[i] + nxk[i];
+    } else {
+      for (long i = lo; i < hi; ++i) z1m[i] = x[i] + nxk[i * ni];
+    }
     conv_z1.Apply(z1m, lo, hi);
     // 3 the numerical substructure, its A/D
     {
@@ -306,9 +374,15 @@ long RunTicks(const Loop& a, long* ring_pos, bool* flagged_out) {
     numerical.Step(lo, hi);
     double* z1d = plane(2, k);
     std::memcpy(z1d + lo, numerical.output(0) + lo, sizeof(double) * (hi - lo));
-    for (long j = 0; j < extras; ++j)
-      std::memcpy(plane(8 + j, k) + lo, numerical.output(1 + j) + lo, sizeof(double) * (hi - lo));
+    if (!reduce) {
+      for (long j = 0; j < extras; ++j)
+        std::memcpy(plane(8 + j, k) + lo, numerical.output(1 + j) + lo, sizeof(double) * (hi - lo));
+    }
     conv_z1d.Apply(z1d, lo, hi);
+    if (reduce) {
+      const double* xt1 = a.xt1_extra < 0 ? z1d : numerical.output(1 + a.xt1_extra);
+      Reduce(a, k, xt1, numerical.output(1 + extras - 2), numerical.output(1 + extras - 1), z1m);
+    }
     // 4 the tracking controller: r = DA(prefilter(x_t)), u = PI(AD(r - x_m))
     std::memcpy(prefilter.input(0) + lo, z1d + lo, sizeof(double) * (hi - lo));
     prefilter.Step(lo, hi);
@@ -360,12 +434,17 @@ long RunTicks(const Loop& a, long* ring_pos, bool* flagged_out) {
 }
 
 // run(k0, ticks, n, lo, hi, banks, arrays, converters, settings) -> (k, ring_pos): the runs lo..hi-1 only
-// (runs are independent; a tile of runs keeps its blocks' coefficients in the first-level cache)
+// (runs are independent; a tile of runs keeps its blocks' coefficients in the first-level cache), from tick k0
+// to k_end
 //   banks: (numerical, prefilter, pi, plant), each (c, v, out, cols, ncols, nx, nu, ny)
-//   arrays: (z0 (ticks,), noise_x (ticks, n), noise_f (ticks, n), rec (8 + extras, ticks, n),
-//            x, f, f_act, dx, observed, peak, ke, ce, me (n each), ring (max(lag, 1), n), scratch (2, n))
+//   arrays: (z0 (ticks,), noise_x, noise_f (run i at tick k: [(k - noise_base) * k_stride + i * i_stride]),
+//            rec (8 + extras, ticks, n; any size under kReduce), x, f, f_act, dx, observed, peak, ke, ce, me
+//            (n each), ring (max(lag, 1), n), scratch (2, n),
+//            then under kReduce only (any size otherwise): tick planes (8, n), reference (ticks, 3), sums (12, n),
+//            peaks (5, n), cross (L + 1, n), head (max(L, 1), n), xt ring (L + 1, n))
 //   converters: (f, z1, z1d, z1c, inner_da, inner_ad), each (on, limit, quantum)
-//   settings: (tick, lag_f, ring_pos, derivative, demand_limit, x_limit, capacity, extras, record_all)
+//   settings: (tick, lag_f, ring_pos, derivative, demand_limit, x_limit, capacity, extras, mode, k_end,
+//              noise_base, noise_k_stride, noise_i_stride, L, xt1_extra)
 PyObject* Run(PyObject* self, PyObject* args) {
   (void)self;
   long k0, ticks, n, lo, hi;
@@ -373,20 +452,35 @@ PyObject* Run(PyObject* self, PyObject* args) {
   if (!PyArg_ParseTuple(args, "lllllO!O!O!O!", &k0, &ticks, &n, &lo, &hi, &PyTuple_Type, &banks, &PyTuple_Type,
                         &arrays, &PyTuple_Type, &converters, &PyTuple_Type, &settings))
     return nullptr;
-  if (n < 1 || ticks < 0 || k0 < 0 || k0 > ticks || lo < 0 || hi > n || lo >= hi) {
-    PyErr_Format(PyExc_ValueError, "run: n >= 1, 0 <= k0 <= ticks and 0 <= lo < hi <= n, got n %ld, k0 %ld, "
-                 "ticks %ld, lo %ld, hi %ld", n, k0, ticks, lo, hi);
+  double tick, demand_limit, x_limit, capacity;
+  long lag, pos, extras, k_end, noise_base, noise_k_stride, noise_i_stride, max_lag, xt1_extra;
+  int derivative, mode;
+  if (!PyArg_ParseTuple(settings, "dllpdddlillllll", &tick, &lag, &pos, &derivative, &demand_limit, &x_limit,
+                        &capacity, &extras, &mode, &k_end, &noise_base, &noise_k_stride, &noise_i_stride, &max_lag,
+                        &xt1_extra))
+    return nullptr;
+  if (n < 1 || ticks < 0 || k0 < 0 || k0 > k_end || k_end > ticks || lo < 0 || hi > n || lo >= hi) {
+    PyErr_Format(PyExc_ValueError, "run: n >= 1, 0 <= k0 <= k_end <= ticks and 0 <= lo < hi <= n, got n %ld, "
+                 "k0 %ld, k_end %ld, ticks %ld, lo %ld, hi %ld", n, k0, k_end, ticks, lo, hi);
     return nullptr;
   }
-  double tick, demand_limit, x_limit, capacity;
-  long lag, pos, extras;
-  int derivative, record_all;
-  if (!PyArg_ParseTuple(settings, "dllpdddlp", &tick, &lag, &pos, &derivative, &demand_limit, &x_limit, &capacity,
-                        &extras, &record_all))
-    return nullptr;
   if (lag < 0 || extras < 0 || (lag > 0 && (pos < 0 || pos >= lag))) {
     PyErr_Format(PyExc_ValueError, "run: lag >= 0, extras >= 0 and ring position in [0, lag), got %ld, %ld, %ld",
                  lag, extras, pos);
+    return nullptr;
+  }
+  if (mode < kTraces || mode > kReduce) {
+    PyErr_Format(PyExc_ValueError, "run: mode must be 0 (traces), 1 (all traces) or 2 (reduce), got %d", mode);
+    return nullptr;
+  }
+  if (noise_base < 0 || noise_base > k0 || noise_k_stride < 0 || noise_i_stride < 1) {
+    PyErr_Format(PyExc_ValueError, "run: 0 <= noise_base <= k0, noise_k_stride >= 0 and noise_i_stride >= 1, got "
+                 "%ld, %ld, %ld", noise_base, noise_k_stride, noise_i_stride);
+    return nullptr;
+  }
+  if (mode == kReduce && (extras < 2 || max_lag < 0 || xt1_extra >= extras || max_lag >= ticks)) {
+    PyErr_Format(PyExc_ValueError, "run: the reduced mode needs two extras or more (x_t2, x_t3), 0 <= L < ticks and "
+                 "x_t1's extra below extras, got extras %ld, L %ld, x_t1 %ld", extras, max_lag, xt1_extra);
     return nullptr;
   }
   Buffers buffers;
@@ -414,16 +508,19 @@ PyObject* Run(PyObject* self, PyObject* args) {
     if (!ParseConvert(PyTuple_GET_ITEM(converters, c), &conv[c])) return nullptr;
   const Convert &conv_f = conv[0], &conv_z1 = conv[1], &conv_z1d = conv[2], &conv_z1c = conv[3],
                 &inner_da = conv[4], &inner_ad = conv[5];
-  if (PyTuple_GET_SIZE(arrays) != 15) {
-    PyErr_SetString(PyExc_ValueError, "run: fifteen arrays");
+  if (PyTuple_GET_SIZE(arrays) != 22) {
+    PyErr_SetString(PyExc_ValueError, "run: twenty-two arrays");
     return nullptr;
   }
+  const bool reduce = mode == kReduce;
   const long nrec = 8 + extras;
   auto item = [&](int i) { return PyTuple_GET_ITEM(arrays, i); };
+  // the noise read: the last tick of the call of the last run
+  const Py_ssize_t noise_count = k_end > k0 ? (k_end - 1 - noise_base) * noise_k_stride + (n - 1) * noise_i_stride + 1 : 0;
   double* z0 = buffers.Get<double>(item(0), ticks, "z0", "d");
-  double* noise_x = z0 ? buffers.Get<double>(item(1), ticks * n, "noise_x", "d") : nullptr;
-  double* noise_f = noise_x ? buffers.Get<double>(item(2), ticks * n, "noise_f", "d") : nullptr;
-  double* rec = noise_f ? buffers.Get<double>(item(3), nrec * ticks * n, "rec", "d") : nullptr;
+  double* noise_x = z0 ? buffers.Get<double>(item(1), noise_count, "noise_x", "d", true) : nullptr;
+  double* noise_f = noise_x ? buffers.Get<double>(item(2), noise_count, "noise_f", "d", true) : nullptr;
+  double* rec = noise_f ? buffers.Get<double>(item(3), reduce ? 0 : nrec * ticks * n, "rec", "d", reduce) : nullptr;
   double* vec[9] = {nullptr};
   const char* vec_names[9] = {"x", "f", "f_act", "dx", "observed", "peak", "ke", "ce", "me"};
   bool ok = rec != nullptr;
@@ -431,15 +528,25 @@ PyObject* Run(PyObject* self, PyObject* args) {
   double* ring = ok ? buffers.Get<double>(item(13), (lag > 0 ? lag : 1) * n, "ring", "d") : nullptr;
   double* scratch = ring ? buffers.Get<double>(item(14), 2 * n, "scratch", "d") : nullptr;
   if (!scratch) return nullptr;
+  double* reduced[7] = {nullptr};
+  if (reduce) {
+    const Py_ssize_t counts[7] = {8 * n, 3 * ticks, kSums * n, kPeaks * n, (max_lag + 1) * n,
+                                  (max_lag > 0 ? max_lag : 1) * n, (max_lag + 1) * n};
+    const char* reduced_names[7] = {"tick planes", "reference", "sums", "peaks", "cross", "head", "xt ring"};
+    for (int i = 0; i < 7; ++i)
+      if (!(reduced[i] = buffers.Get<double>(item(15 + i), counts[i], reduced_names[i], "d"))) return nullptr;
+  }
   double *x = vec[0], *f = vec[1], *f_act = vec[2], *dx = vec[3], *observed = vec[4], *peak = vec[5];
   const double *ke = vec[6], *ce = vec[7], *me = vec[8];
   double* w = scratch;
   double* x_old = scratch + n;
   // the record's planes: f, z1, z1d, z1c, w, z1m, r, F, then the numerical substructure's extra outputs
 
-  Loop loop{k0, ticks, n, lo, hi, lag, extras, derivative, record_all, tick, demand_limit, x_limit, capacity,
+  Loop loop{k0, k_end, ticks, n, lo, hi, lag, extras, derivative, mode, tick, demand_limit, x_limit, capacity,
             &numerical, &prefilter, &pi, &plant, &conv_f, &conv_z1, &conv_z1d, &conv_z1c, &inner_da, &inner_ad,
-            z0, noise_x, noise_f, ke, ce, me, rec, x, f, f_act, dx, observed, peak, ring, w, x_old};
+            z0, noise_x, noise_f, ke, ce, me, noise_base, noise_k_stride, noise_i_stride,
+            rec, x, f, f_act, dx, observed, peak, ring, w, x_old,
+            reduced[0], reduced[1], reduced[2], reduced[3], reduced[4], reduced[5], reduced[6], max_lag, xt1_extra};
   bool flagged = false;
   long k = k0;
   Py_BEGIN_ALLOW_THREADS
@@ -452,8 +559,8 @@ PyObject* Run(PyObject* self, PyObject* args) {
 PyMethodDef kMethods[] = {
     {"run", Run, METH_VARARGS,
      "run(k0, ticks, n, lo, hi, banks, arrays, converters, settings) -> (k, ring_pos): the vectorised vRTHS loop "
-     "of runs lo..hi-1 from tick k0 until the end (k = ticks) or the first tick whose checks flag a run (k, that "
-     "tick, done)."},
+     "of runs lo..hi-1 from tick k0 until k_end (k = k_end) or the first tick whose checks flag a run (k, that "
+     "tick, done); its traces recorded, or (mode 2) reduced to what J1-J9 need."},
     {nullptr, nullptr, 0, nullptr}};
 
 PyModuleDef kModule = {PyModuleDef_HEAD_INIT, "_rths", "The vectorised vRTHS loop over its ticks (rths_kernel.cc).",

@@ -62,7 +62,7 @@ from milsim.physical import Observable
 from .plant import DIVERGENCE_LIMIT, PlantParameters
 
 __all__ = ["CAPACITY", "CAPACITY_MODES", "FORCE_SENSING", "SOLVERS", "SATURATION_WINDOW", "plant_matrices",
-           "ControlPlant"]
+           "exact_block", "ControlPlant"]
 
 #: The benchmark's actuator capacity [N]: ACTUATOR MODEL/Saturation (SID 928) of vRTHS_MDOF_SimRT_PI.slx and
 #: the (commented) check at the end of F4_evaluation_PI.m.
@@ -111,6 +111,24 @@ def _zoh(a: np.ndarray, b: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarra
     block[:n, :n], block[:n, n:] = a, b
     e = scipy.linalg.expm(block * dt)
     return e[:n, :n], e[:n, n:]
+
+
+def _exact_block(ad: np.ndarray, bd: np.ndarray, tick: float, name: str) -> DiscreteSS:
+    # x and F_act at t_k+1 straight from the state at t_k and u_k (update, then output)
+    c = np.zeros((2, 5))
+    c[0, 3], c[1, 2] = 1.0, 1.0
+    return DiscreteSS(ad, bd, c @ ad, c @ bd, tick, ("u",), ("x", "F_act"), name=name,
+                      method="zoh, update-then-output")
+
+
+def exact_block(params: PlantParameters, tick: float, name: str = "control plant") -> DiscreteSS:
+    """The block :class:`ControlPlant` steps with ``solver='exact'`` and ``capacity_mode='check'``: input u [m],
+    outputs (x [m], F_act [N]) at t_k+1 from the state at t_k (update, then output), the plant sampled exactly
+    under the held command. The same matrices, bit for bit, without the plant's other state and its scalar
+    stepper (:mod:`milsim.rths_batch` steps many such blocks at once)."""
+    a, b = plant_matrices(params)
+    ad, bd = _zoh(a, b[:, :1], float(tick))
+    return _exact_block(ad, bd, float(tick), name)
 
 
 def _choice(label: str, value: str, allowed: tuple[str, ...]) -> str:
@@ -178,12 +196,7 @@ class ControlPlant:
         self._window = max(1, int(round(window / self.tick)))
         self._window_limit = fraction * self._window
         if self._fast:
-            # x and F_act at t_k+1 straight from the state at t_k and u_k (update, then output)
-            c = np.zeros((2, 5))
-            c[0, 3], c[1, 2] = 1.0, 1.0
-            block = DiscreteSS(ad, bd, c @ ad, c @ bd, self.tick, ("u",), ("x", "F_act"), name=name,
-                               method="zoh, update-then-output")
-            self._stepper = block.stepper()
+            self._stepper = _exact_block(ad, bd, self.tick, name).stepper()
         elif self.solver == "exact":
             h = self.tick / self.substeps
             self._steps = {}
