@@ -354,18 +354,28 @@ class Recording:
 
     def transforms(self, entity: str, t: np.ndarray, translations: np.ndarray, quaternions_xyzw: np.ndarray) -> None:
         """Per-frame poses of a 3D entity (translation [m], rotation as xyzw quaternions)."""
+        translations, quaternions = np.asarray(translations, dtype=float), np.asarray(quaternions_xyzw, dtype=float)
+        if translations.shape != (np.size(t), 3) or quaternions.shape != (np.size(t), 4):
+            raise ValueError(f"{entity}: {np.size(t)} times need ({np.size(t)}, 3) translations and (.., 4) "
+                             f"quaternions, got {translations.shape} and {quaternions.shape}")
+        # rr.Transform3D.columns(translation=..., quaternion=...) with the row offsets built once (_scalar_column)
+        offsets = _unit_offsets(translations.shape[0])
         rr.send_columns(entity, indexes=[self._index(t)],
-                        columns=rr.Transform3D.columns(translation=np.asarray(translations, dtype=float),
-                                                       quaternion=np.asarray(quaternions_xyzw, dtype=float)),
+                        columns=[rr.ComponentColumn(_TRANSLATION, rr.components.Translation3DBatch(translations),
+                                                    offsets=offsets),
+                                 rr.ComponentColumn(_QUATERNION, rr.components.RotationQuatBatch(quaternions),
+                                                    offsets=offsets)],
                         recording=self.stream)
 
     def lines(self, entity: str, t: np.ndarray, starts: np.ndarray, ends: np.ndarray, *,
               radius: float = 0.005, line_color: Sequence[int] = (200, 200, 200)) -> None:
         """A straight line per frame between two moving points (the actuator between its pivots) [m]."""
         strips = np.stack([np.asarray(starts, dtype=float), np.asarray(ends, dtype=float)], axis=1)
+        if strips.shape != (np.size(t), 2, 3):
+            raise ValueError(f"{entity}: {np.size(t)} times need ({np.size(t)}, 3) starts and ends, got "
+                             f"{np.shape(starts)} and {np.shape(ends)}")
         self.stream.log(entity, rr.LineStrips3D.from_fields(radii=[radius], colors=[list(line_color)]), static=True)
-        rr.send_columns(entity, indexes=[self._index(t)], columns=rr.LineStrips3D.columns(strips=strips),
-                        recording=self.stream)
+        rr.send_columns(entity, indexes=[self._index(t)], columns=[_strip_column(strips)], recording=self.stream)
 
     def segments(self, entity: str, t: np.ndarray, starts: np.ndarray, ends: np.ndarray, *,
                  radius: float = 0.005, segment_color: Sequence[int] = (200, 200, 200)) -> None:
@@ -469,6 +479,33 @@ def _scalar_column(values: np.ndarray) -> rr.ComponentColumn:
     """``rr.Scalars.columns(scalars=values)`` (one scalar a row) with the row offsets built once per length:
     the same column at a quarter of the cost, which matters at a dozen 31 000-sample traces a run."""
     return rr.ComponentColumn(_SCALARS, rr.components.ScalarBatch(values), offsets=_unit_offsets(values.size))
+
+
+_TRANSLATION = rr.Transform3D.descriptor_translation()
+_QUATERNION = rr.Transform3D.descriptor_quaternion()
+_STRIPS = rr.LineStrips3D.descriptor_strips()
+_STRIP_TYPE = rr.components.LineStrip3DBatch._ARROW_DATATYPE
+
+
+class _ArrowBatch:
+    """An arrow array as a component batch (what :class:`rerun.ComponentColumn` reads of one)."""
+
+    def __init__(self, array):
+        self._array = array
+
+    def as_arrow_array(self):
+        return self._array
+
+
+def _strip_column(strips: np.ndarray) -> rr.ComponentColumn:
+    """``rr.LineStrips3D.columns(strips=...)`` for one strip of 2 points a row, ``strips`` (n, 2, 3) [m], built
+    as one arrow array (Rerun's own path converts the strips one by one in Python, 6 us each)."""
+    import pyarrow as pa
+
+    n = strips.shape[0]
+    points = pa.FixedSizeListArray.from_arrays(pa.array(np.ascontiguousarray(strips, dtype=np.float32).ravel()), 3)
+    array = pa.ListArray.from_arrays(pa.array(np.arange(0, 2 * n + 1, 2, dtype=np.int32)), points).cast(_STRIP_TYPE)
+    return rr.ComponentColumn(_STRIPS, _ArrowBatch(array), offsets=_unit_offsets(n))
 
 
 @functools.lru_cache(maxsize=1024)
