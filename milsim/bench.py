@@ -100,9 +100,10 @@ def bench_chirp(compensator: str = "hinf-rig", repeats: int = 3) -> dict:
     runs, closed and flushed) against the same run with the
     :class:`milsim.sweep.cases.NullRecording` a sweep's case runs with, interleaved, best of ``repeats`` each:
     ``recording_wall_s`` their difference in wall time, ``recording_over_loop`` that over the loop's wall
-    time (target < 0.10), and ``recording_cpu_s`` the difference in the process's CPU time (every thread:
+    time (target < 0.10), ``recording_cpu_s`` the difference in the process's CPU time (every thread:
     Rerun's file writer encodes on a thread of its own, so overlapping it with the loop moves its work to the
-    other core rather than removing it)."""
+    other core rather than removing it), and ``recording_main_thread_cpu_s`` the part of it on the thread that
+    runs the experiment (what the wall time cannot go below while another core is free)."""
     import contextlib
     import sys
 
@@ -130,8 +131,8 @@ def bench_chirp(compensator: str = "hinf-rig", repeats: int = 3) -> dict:
         characterise(base, cache_dir=out / "characterisation")  # the experiment's cache, as a second run finds it
         rrd = out / "chirp" / "chirp.rrd"
 
-        def experiment(recorded: bool) -> tuple[float, float]:
-            wall, cpu = time.perf_counter(), time.process_time()
+        def experiment(recorded: bool) -> tuple[float, float, float]:
+            wall, cpu, main = time.perf_counter(), time.process_time(), time.thread_time()
             if recorded:
                 recording = Recording(rrd, application_id=application_id("chirp"), blueprint=chirp.blueprint(config))
             else:
@@ -139,22 +140,23 @@ def bench_chirp(compensator: str = "hinf-rig", repeats: int = 3) -> dict:
             with contextlib.redirect_stdout(sys.stderr):  # the monitors' warnings stay off the JSON
                 chirp.run(config, recording)
             recording.close()
-            return time.perf_counter() - wall, time.process_time() - cpu
+            return time.perf_counter() - wall, time.process_time() - cpu, time.thread_time() - main
 
         experiment(True), experiment(False)  # warm: the first recording of a process opens Rerun's machinery
         timings = {True: [], False: []}
         for _ in range(repeats):
             for recorded in (False, True):
                 timings[recorded].append(experiment(recorded))
-    null_wall, real_wall = (min(w for w, _ in timings[k]) for k in (False, True))
-    null_cpu, real_cpu = (min(c for _, c in timings[k]) for k in (False, True))
-    record_wall, record_cpu = real_wall - null_wall, real_cpu - null_cpu
+    (null_wall, null_cpu, null_main), (real_wall, real_cpu, real_main) = (
+        [min(x[i] for x in timings[k]) for i in range(3)] for k in (False, True))
+    record_wall, record_cpu, record_main = real_wall - null_wall, real_cpu - null_cpu, real_main - null_main
     total = run_wall + record_wall
     sim = ticks * rig.tick
     return {"compensator": compensator, "simulated_s": sim, "wall_s": total, "real_time_factor": sim / total,
             "loop_wall_s": loop_wall, "reference_and_metrics_wall_s": run_wall - loop_wall,
             "experiment_wall_s": null_wall, "experiment_recorded_wall_s": real_wall,
-            "recording_wall_s": record_wall, "recording_cpu_s": record_cpu, "bare_mj_step_s": bare,
+            "recording_wall_s": record_wall, "recording_cpu_s": record_cpu,
+            "recording_main_thread_cpu_s": record_main, "bare_mj_step_s": bare,
             "share_physics": bare / total, "share_loop_python": (total - bare - record_wall) / total,
             "share_recording": record_wall / total, "recording_over_loop": record_wall / loop_wall,
             "recording_cpu_over_loop": record_cpu / loop_cpu,
