@@ -292,15 +292,16 @@ def _run_compiled(kernel, r: _Runs, noise, threads: int, reduce=None) -> dict | 
     if reduce is None:
         # not zeroed: the loop writes every trace a result reads (up to each run's end); f and z1 it does not record
         rec = np.empty((8 + r.extras, ticks, n))
-        extra_arrays = tuple(np.zeros(1) for _ in range(7))
+        extra_arrays = tuple(np.zeros(1) for _ in range(9))
         mode, max_lag, xt1_extra = 0, 0, -1
     else:
         reference, max_lag, xt1_extra = reduce
         rec = np.zeros(1)
         sums, peaks = np.zeros((12, n)), np.zeros((5, n))
         cross, head, xt_ring = np.zeros((max_lag + 1, n)), np.zeros((max(max_lag, 1), n)), np.zeros((max_lag + 1, n))
+        width = min(NOISE_BLOCK, ticks) or 1
         extra_arrays = (np.zeros((8, n)), np.ascontiguousarray(reference[:ticks], dtype=float), sums, peaks, cross,
-                        head, xt_ring)
+                        head, xt_ring, np.zeros((n, width)), np.zeros((n, max_lag + width)))
         mode = 2
     fixed = (np.ascontiguousarray(r.z0, dtype=float),)
     middle = (rec, *state, *(np.ascontiguousarray(a, dtype=float) for a in r.specimen), ring, np.zeros((2, n)))
@@ -326,8 +327,11 @@ def _run_compiled(kernel, r: _Runs, noise, threads: int, reduce=None) -> dict | 
             while k < end:
                 k, pos = kernel.run(k, ticks, n, lo, hi, kbanks, arrays, converters,
                                     (*settings[:2], pos, *settings[3:], end, base, 1, nx_.shape[1], max_lag,
-                                     xt1_extra))
+                                     xt1_extra, start, extra_arrays[7].shape[1] if reduce is not None else 1))
                 if k >= end:
+                    if reduce is not None:  # J1's cross sums of the block's ticks
+                        kernel.correlate(extra_arrays[7], extra_arrays[8], cross, n, lo, hi, extra_arrays[7].shape[1],
+                                         end - start, max_lag)
                     break
                 z1c = rec[3, k] if reduce is None else extra_arrays[0][3]
                 if not _stop_runs(k, z1c, x, f_act, r.limit, r.capacity, r.faults, active, r.reasons, r.ends, tile):

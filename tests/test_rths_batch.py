@@ -14,7 +14,7 @@ import pytest
 
 from milsim import compensators, experiments, rths
 from milsim.compensators.rths import compensated_controller
-from milsim.rths_batch import refusal, simulate_many
+from milsim.rths_batch import RunMetrics, refusal, simulate_many
 
 FIELDS = ("t", "ag", "x_t", "x_m", "r", "u", "f", "reference", "force")
 
@@ -88,9 +88,15 @@ def test_runner_rows_equal_the_default_runners(tmp_path, monkeypatch):
     got = LockstepRunner(experiments.get, str(tmp_path / "a"), min_plants=2).run_chunk(spec, cases)
     want = sweep.DefaultRunner(experiments.get, str(tmp_path / "b")).run_chunk(spec, cases)
     assert ran == [9]  # three trials under the three linear controllers; the ATS case by case
-    strip = [{k: ("nan" if isinstance(v, float) and math.isnan(v) else v) for k, v in r.items() if k != "wall_time_s"}
-             for r in got + want]
+    # the lockstep rows' criteria are reduced as the loop runs (simulate_many(output="metrics")): the NRMS
+    # errors from one pass of sums, within 1e-12 relative of the traces' two-pass std; the rest equal
+    nrms = ("J2", "J4", "J6", "J7")
+    strip = [{k: ("nan" if isinstance(v, float) and math.isnan(v) else v) for k, v in r.items()
+              if k not in ("wall_time_s", *nrms)} for r in got + want]
     assert strip[:len(got)] == strip[len(got):]
+    for a, b in zip(got, want):
+        for key in nrms:
+            assert a[key] == pytest.approx(b[key], rel=1e-12, abs=0.0), (a["case"], key)
     assert all(r["status"] == "completed" for r in want)
 
 
@@ -183,3 +189,63 @@ def test_compiled_loop_options(monkeypatch):
     alone = rths.simulate(rths.sample_controller(), rths.PlantParameters(), replace(config, seed=0))
     got, = simulate_many([rths.sample_controller()], [rths.PlantParameters()], config, [0])
     assert np.array_equal(got.x_m, alone.x_m) and np.array_equal(got.u, alone.u)
+
+
+#: What the reduced loop computes as numpy does (the same differences and maxima): equal bit for bit. The
+#: NRMS errors (one pass of sums against numpy's two-pass std) are within 1e-12 relative; J1 (an integer lag of
+#: the largest Pearson coefficient, direct sums against an FFT correlation) equal.
+EXACT = ("J1", "J3", "J5", "J8", "J9")
+NRMS = ("J2", "J4", "J6", "J7")
+
+
+@pytest.mark.parametrize("timing, scale, threads", [("reference", 0.71, 2), ("milsim-zero-delay", 0.4, 1)])
+def test_reduced_metrics_equal_the_criteria_of_simulate_alone(timing, scale, threads):
+    """37 runs through the compiled loop's reduced mode (output="metrics": no traces) against
+    ``rths.criteria(rths.simulate(...))`` of each run alone, an independent path (the scalar loop, the traces,
+    numpy's std and the FFT correlation). At El Centro x 0.71 some runs stop on the actuator capacity: the same
+    tick, reason and no criteria; the others complete with their J1-J9."""
+    n = 37
+    config = rths.SimulationConfig(start=5.0, duration=3.0, timing=timing, scale=scale)
+    plants = [rths.PlantParameters(), *rths.perturbed_plants(n - 1, 0)]
+    seeds = [200 + i for i in range(n)]
+    record = rths.load_ground_motion(config.ground_motion, config.scale, config.start, config.duration)
+    reference = rths.reference_response(config, record.sampled(config.tick))
+    reduced = simulate_many(_cycled(n)(), plants, config, seeds, ground_motion=record, reference=reference,
+                            compiled=True, threads=threads, output="metrics")
+    singles = [rths.simulate(c, p, replace(config, seed=s), ground_motion=record, reference=reference)
+               for c, p, s in zip(_cycled(n)(), plants, seeds)]
+    for got, want in zip(reduced, singles):
+        assert isinstance(got, RunMetrics)
+        assert (got.controller, got.completed, got.reason, got.ticks) == (want.controller, want.completed,
+                                                                          want.reason, want.t.size)
+        assert got.counters == want.counters and got.config == want.config
+        if not want.completed:
+            assert got.criteria is None and got.error is None
+            continue
+        expected, value = rths.criteria(want).as_dict(), got.criteria.as_dict()
+        for key in EXACT:
+            assert value[key] == expected[key], (want.controller, key)
+        for key in NRMS:
+            assert value[key] == pytest.approx(expected[key], rel=1e-12, abs=0.0), (want.controller, key)
+        assert math.isnan(got.criteria.J1_subsample)
+    stopped = [s for s in singles if not s.completed]
+    if scale > 0.5:
+        assert 0 < len(stopped) < n and all(s.reason.startswith("actuator capacity exceeded") for s in stopped)
+    else:
+        assert not stopped
+
+
+def test_reduced_metrics_options():
+    config = rths.SimulationConfig(start=5.0, duration=0.5)
+    with pytest.raises(ValueError, match=r"output must be one of traces, metrics, got 'trace'"):
+        simulate_many([rths.sample_controller()], [rths.PlantParameters()], config, [0], output="trace")
+    # the numpy loop's metrics: the traces' own criteria
+    got, = simulate_many([rths.sample_controller()], [rths.PlantParameters()], config, [3], compiled=False,
+                         output="metrics")
+    alone = rths.simulate(rths.sample_controller(), rths.PlantParameters(), replace(config, seed=3))
+    assert got.criteria.as_dict() == rths.criteria(alone).as_dict()
+    # a run too short for J1's lag window completes without criteria, saying why
+    short = replace(config, duration=0.02)
+    got, = simulate_many([rths.sample_controller()], [rths.PlantParameters()], short, [0], compiled=True,
+                         output="metrics")
+    assert got.completed and got.criteria is None and got.error.startswith("run is too short for J1")

@@ -246,8 +246,8 @@ enum Mode { kTraces = 0, kTracesAll = 1, kReduce = 2 };
 // x_m the measured displacement, y the monolithic reference, e2 = x_m - x_t1, e4 = x_m - y1, e6 = x_t2 - y2,
 // e7 = x_t3 - y3 (milsim.metrics.rths_criteria's errors): sums of x_t1, x_t1^2, x_m, x_m^2, e2, e2^2, e4, e4^2,
 // e6, e6^2, e7, e7^2; peaks max |x_t1|, |e2|, |e4|, |e6|, |e7|. Beside them, for J1's correlation at the lags
-// l = 0..L: cross[l] = sum of x_m[k] x_t1[k - l], the first L values of x_m (head) and the last L + 1 of x_t1
-// (ring, at k mod (L + 1)).
+// l = 0..L: cross[l] = sum of x_m[k] x_t1[k - l] (Correlate, a block of ticks at a time), the first L values of
+// x_m (head) and the last L + 1 of x_t1 (ring, at k mod (L + 1)).
 constexpr long kSums = 12, kPeaks = 5;
 
 // The ticks of one call (Run's loop), compiled for AVX-512, AVX2 and baseline x86-64, chosen at load time.
@@ -265,6 +265,10 @@ struct Loop {
   const double* reference;
   double *sums, *peaks, *cross, *head, *xt_ring;
   long max_lag, xt1_extra;  // x_t1: the numerical substructure's extra output xt1_extra, or z1d when < 0
+  // the block of ticks block_start.. (at most block_width) whose x_m and x_t1 Correlate sums: m_block (n, width),
+  // r_block (n, L + width), its first L columns x_t1 of the L ticks before the block (zero before tick 0)
+  double *m_block, *r_block;
+  long block_start, block_width;
 };
 
 // Division by tick: a multiplication by 1 / tick where that is exact (a power of two, e.g. 1/4096 s), which
@@ -303,11 +307,11 @@ inline void Reduce(const Loop& a, long k, const double* __restrict xt1, const do
   const long slots = lags + 1;
   std::memcpy(a.xt_ring + (k % slots) * n + lo, xt1 + lo, sizeof(double) * (hi - lo));
   if (k < lags) std::memcpy(a.head + k * n + lo, xm + lo, sizeof(double) * (hi - lo));
-  const long top = k < lags ? k : lags;
-  for (long l = 0; l <= top; ++l) {
-    const double* __restrict past = a.xt_ring + ((k - l) % slots) * n;
-    double* __restrict c = a.cross + l * n;
-    for (long i = lo; i < hi; ++i) c[i] += xm[i] * past[i];
+  // J1's cross sums a block of ticks later (Correlate): x_m and x_t1 of the tick into the runs' rows
+  const long col = k - a.block_start, width = a.block_width;
+  for (long i = lo; i < hi; ++i) {
+    a.m_block[i * width + col] = xm[i];
+    a.r_block[i * (width + lags) + lags + col] = xt1[i];
   }
 }
 
@@ -441,10 +445,11 @@ long RunTicks(const Loop& a, long* ring_pos, bool* flagged_out) {
 //            rec (8 + extras, ticks, n; any size under kReduce), x, f, f_act, dx, observed, peak, ke, ce, me
 //            (n each), ring (max(lag, 1), n), scratch (2, n),
 //            then under kReduce only (any size otherwise): tick planes (8, n), reference (ticks, 3), sums (12, n),
-//            peaks (5, n), cross (L + 1, n), head (max(L, 1), n), xt ring (L + 1, n))
+//            peaks (5, n), cross (L + 1, n; Correlate's), head (max(L, 1), n), xt ring (L + 1, n), m_block (n, width),
+//            r_block (n, L + width))
 //   converters: (f, z1, z1d, z1c, inner_da, inner_ad), each (on, limit, quantum)
 //   settings: (tick, lag_f, ring_pos, derivative, demand_limit, x_limit, capacity, extras, mode, k_end,
-//              noise_base, noise_k_stride, noise_i_stride, L, xt1_extra)
+//              noise_base, noise_k_stride, noise_i_stride, L, xt1_extra, block_start, block_width)
 PyObject* Run(PyObject* self, PyObject* args) {
   (void)self;
   long k0, ticks, n, lo, hi;
@@ -453,11 +458,12 @@ PyObject* Run(PyObject* self, PyObject* args) {
                         &arrays, &PyTuple_Type, &converters, &PyTuple_Type, &settings))
     return nullptr;
   double tick, demand_limit, x_limit, capacity;
-  long lag, pos, extras, k_end, noise_base, noise_k_stride, noise_i_stride, max_lag, xt1_extra;
+  long lag, pos, extras, k_end, noise_base, noise_k_stride, noise_i_stride, max_lag, xt1_extra, block_start,
+      block_width;
   int derivative, mode;
-  if (!PyArg_ParseTuple(settings, "dllpdddlillllll", &tick, &lag, &pos, &derivative, &demand_limit, &x_limit,
+  if (!PyArg_ParseTuple(settings, "dllpdddlillllllll", &tick, &lag, &pos, &derivative, &demand_limit, &x_limit,
                         &capacity, &extras, &mode, &k_end, &noise_base, &noise_k_stride, &noise_i_stride, &max_lag,
-                        &xt1_extra))
+                        &xt1_extra, &block_start, &block_width))
     return nullptr;
   if (n < 1 || ticks < 0 || k0 < 0 || k0 > k_end || k_end > ticks || lo < 0 || hi > n || lo >= hi) {
     PyErr_Format(PyExc_ValueError, "run: n >= 1, 0 <= k0 <= k_end <= ticks and 0 <= lo < hi <= n, got n %ld, "
@@ -478,9 +484,11 @@ PyObject* Run(PyObject* self, PyObject* args) {
                  "%ld, %ld, %ld", noise_base, noise_k_stride, noise_i_stride);
     return nullptr;
   }
-  if (mode == kReduce && (extras < 2 || max_lag < 0 || xt1_extra >= extras || max_lag >= ticks)) {
+  if (mode == kReduce && (extras < 2 || max_lag < 0 || xt1_extra >= extras || max_lag >= ticks || block_start < 0 ||
+                          block_start > k0 || k_end - block_start > block_width)) {
     PyErr_Format(PyExc_ValueError, "run: the reduced mode needs two extras or more (x_t2, x_t3), 0 <= L < ticks and "
-                 "x_t1's extra below extras, got extras %ld, L %ld, x_t1 %ld", extras, max_lag, xt1_extra);
+                 "x_t1's extra below extras, and its block of ticks from block_start (<= k0) holding k_end, got extras %ld, "
+                 "L %ld, x_t1 %ld, block %ld + %ld", extras, max_lag, xt1_extra, block_start, block_width);
     return nullptr;
   }
   Buffers buffers;
@@ -508,8 +516,8 @@ PyObject* Run(PyObject* self, PyObject* args) {
     if (!ParseConvert(PyTuple_GET_ITEM(converters, c), &conv[c])) return nullptr;
   const Convert &conv_f = conv[0], &conv_z1 = conv[1], &conv_z1d = conv[2], &conv_z1c = conv[3],
                 &inner_da = conv[4], &inner_ad = conv[5];
-  if (PyTuple_GET_SIZE(arrays) != 22) {
-    PyErr_SetString(PyExc_ValueError, "run: twenty-two arrays");
+  if (PyTuple_GET_SIZE(arrays) != 24) {
+    PyErr_SetString(PyExc_ValueError, "run: twenty-four arrays");
     return nullptr;
   }
   const bool reduce = mode == kReduce;
@@ -528,12 +536,14 @@ PyObject* Run(PyObject* self, PyObject* args) {
   double* ring = ok ? buffers.Get<double>(item(13), (lag > 0 ? lag : 1) * n, "ring", "d") : nullptr;
   double* scratch = ring ? buffers.Get<double>(item(14), 2 * n, "scratch", "d") : nullptr;
   if (!scratch) return nullptr;
-  double* reduced[7] = {nullptr};
+  double* reduced[9] = {nullptr};
   if (reduce) {
-    const Py_ssize_t counts[7] = {8 * n, 3 * ticks, kSums * n, kPeaks * n, (max_lag + 1) * n,
-                                  (max_lag > 0 ? max_lag : 1) * n, (max_lag + 1) * n};
-    const char* reduced_names[7] = {"tick planes", "reference", "sums", "peaks", "cross", "head", "xt ring"};
-    for (int i = 0; i < 7; ++i)
+    const Py_ssize_t counts[9] = {8 * n, 3 * ticks, kSums * n, kPeaks * n, (max_lag + 1) * n,
+                                  (max_lag > 0 ? max_lag : 1) * n, (max_lag + 1) * n, n * block_width,
+                                  n * (block_width + max_lag)};
+    const char* reduced_names[9] = {"tick planes", "reference", "sums", "peaks", "cross", "head", "xt ring",
+                                    "m_block", "r_block"};
+    for (int i = 0; i < 9; ++i)
       if (!(reduced[i] = buffers.Get<double>(item(15 + i), counts[i], reduced_names[i], "d"))) return nullptr;
   }
   double *x = vec[0], *f = vec[1], *f_act = vec[2], *dx = vec[3], *observed = vec[4], *peak = vec[5];
@@ -546,7 +556,8 @@ PyObject* Run(PyObject* self, PyObject* args) {
             &numerical, &prefilter, &pi, &plant, &conv_f, &conv_z1, &conv_z1d, &conv_z1c, &inner_da, &inner_ad,
             z0, noise_x, noise_f, ke, ce, me, noise_base, noise_k_stride, noise_i_stride,
             rec, x, f, f_act, dx, observed, peak, ring, w, x_old,
-            reduced[0], reduced[1], reduced[2], reduced[3], reduced[4], reduced[5], reduced[6], max_lag, xt1_extra};
+            reduced[0], reduced[1], reduced[2], reduced[3], reduced[4], reduced[5], reduced[6], max_lag, xt1_extra,
+            reduced[7], reduced[8], block_start, block_width};
   bool flagged = false;
   long k = k0;
   Py_BEGIN_ALLOW_THREADS
@@ -556,11 +567,68 @@ PyObject* Run(PyObject* self, PyObject* args) {
   return Py_BuildValue("(ll)", k, lag > 0 ? pos : 0L);
 }
 
+// J1's cross sums over a block of `count` ticks of the runs lo..hi-1: cross[l][i] += sum over the block's ticks k
+// of x_m[k] x_t1[k - l], l = 0..L, each run's rows contiguous (m_block (n, width), r_block (n, L + width), Loop's
+// comment); four lags at a time in four-tick vectors, the partial sums added in a fixed order (the sums do not
+// depend on the tiles or threads). Then each run's last L values of x_t1 move to the front of its row, the
+// history of the next block.
+__attribute__((target_clones("avx512f", "avx2", "default")))
+void CorrelateRuns(const double* m_block, double* r_block, double* cross, long n, long lo, long hi, long width,
+                   long count, long lags) {
+  const long stride = width + lags;
+  const long vec_end = count - count % 4;
+  for (long i = lo; i < hi; ++i) {
+    const double* m = m_block + i * width;
+    const double* r = r_block + i * stride + lags;  // r[k - l] for k - l >= -L
+    for (long l0 = 0; l0 <= lags; l0 += 4) {
+      const long nl = lags + 1 - l0 < 4 ? lags + 1 - l0 : 4;
+      V4 acc[4] = {V4{0, 0, 0, 0}, V4{0, 0, 0, 0}, V4{0, 0, 0, 0}, V4{0, 0, 0, 0}};
+      for (long k = 0; k < vec_end; k += 4) {
+        const V4 mk = Load(m + k);
+        for (long j = 0; j < 4; ++j)
+          if (j < nl) acc[j] = acc[j] + mk * Load(r + k - (l0 + j));
+      }
+      for (long j = 0; j < nl; ++j) {
+        double sum = (acc[j][0] + acc[j][1]) + (acc[j][2] + acc[j][3]);
+        for (long k = vec_end; k < count; ++k) sum = sum + m[k] * r[k - (l0 + j)];
+        cross[(l0 + j) * n + i] += sum;
+      }
+    }
+    std::memmove(r_block + i * stride, r_block + i * stride + count, sizeof(double) * lags);
+  }
+}
+
+// correlate(m_block, r_block, cross, n, lo, hi, width, count, L): CorrelateRuns on C-contiguous float64 arrays.
+PyObject* Correlate(PyObject* self, PyObject* args) {
+  (void)self;
+  PyObject *m_obj, *r_obj, *c_obj;
+  long n, lo, hi, width, count, lags;
+  if (!PyArg_ParseTuple(args, "OOOllllll", &m_obj, &r_obj, &c_obj, &n, &lo, &hi, &width, &count, &lags))
+    return nullptr;
+  if (n < 1 || lo < 0 || hi > n || lo >= hi || width < 1 || count < 0 || count > width || lags < 0) {
+    PyErr_Format(PyExc_ValueError, "correlate: 0 <= lo < hi <= n, 0 <= count <= width and L >= 0, got n %ld, lo %ld, "
+                 "hi %ld, width %ld, count %ld, L %ld", n, lo, hi, width, count, lags);
+    return nullptr;
+  }
+  Buffers buffers;
+  double* m = buffers.Get<double>(m_obj, n * width, "m_block", "d");
+  double* r = m ? buffers.Get<double>(r_obj, n * (width + lags), "r_block", "d") : nullptr;
+  double* c = r ? buffers.Get<double>(c_obj, (lags + 1) * n, "cross", "d") : nullptr;
+  if (!c) return nullptr;
+  Py_BEGIN_ALLOW_THREADS
+  CorrelateRuns(m, r, c, n, lo, hi, width, count, lags);
+  Py_END_ALLOW_THREADS
+  Py_RETURN_NONE;
+}
+
 PyMethodDef kMethods[] = {
     {"run", Run, METH_VARARGS,
      "run(k0, ticks, n, lo, hi, banks, arrays, converters, settings) -> (k, ring_pos): the vectorised vRTHS loop "
      "of runs lo..hi-1 from tick k0 until k_end (k = k_end) or the first tick whose checks flag a run (k, that "
      "tick, done); its traces recorded, or (mode 2) reduced to what J1-J9 need."},
+    {"correlate", Correlate, METH_VARARGS,
+     "correlate(m_block, r_block, cross, n, lo, hi, width, count, L): J1's cross sums of a block of ticks of the "
+     "reduced mode (mode 2) for runs lo..hi-1."},
     {nullptr, nullptr, 0, nullptr}};
 
 PyModuleDef kModule = {PyModuleDef_HEAD_INIT, "_rths", "The vectorised vRTHS loop over its ticks (rths_kernel.cc).",

@@ -11,8 +11,10 @@ default runner (:class:`milsim.sweep.runner.DefaultRunner`), the wall time apart
   Cases with the same tick share one batch (of at least ``min_rigs``, 8); a rig settles once
   for all its cases.
 - **rths-benchmark**: a case whose controller's blocks are linear runs among the chunk's vectorised plants
-  (:func:`milsim.rths_batch.simulate_many`, ``min_plants`` (32) to :data:`RTHS_BATCH` at once), prepared
-  and scored by the adapter's own code (:meth:`milsim.sweep.cases.RTHSAdapter.prepare`, ``outcome``).
+  (:func:`milsim.rths_batch.simulate_many`, ``min_plants`` (32) to :data:`RTHS_BATCH` at once, on ``nthread``
+  threads), prepared by the adapter's own code (:meth:`milsim.sweep.cases.RTHSAdapter.prepare`); the loop
+  reduces each run to its J1-J9 as it goes (``output="metrics"``: no traces; J1 and the peak errors equal
+  those of the traces, the NRMS errors to about 1e-14 relative) and the row is ``RTHSAdapter.outcome``'s.
 - anything else -- another experiment, an adaptive compensator, a case the adapter rejects, a rig that
   diverges while settling -- runs through the default path, case by case.
 
@@ -21,8 +23,10 @@ A lockstep case's ``wall_time_s`` is its own preparation plus its share of the b
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
+import os
 import time
 from dataclasses import dataclass
 from typing import Any, Callable, Sequence
@@ -96,6 +100,7 @@ class LockstepRunner:
         chunk, what cases share: the config's validation (its noise seed apart), the rig's characterisation,
         the compensator's and the substructure's blocks (immutable)."""
         from milsim.arm_rig import rig_config
+        from milsim.arm_run import default_monitors
         from milsim.batch_loop import LockstepCase, lockstep_refusal
         from milsim.rig import RigError
         from milsim.sweep.overrides import apply_to_rig_config
@@ -137,8 +142,11 @@ class LockstepRunner:
         if key not in memo:
             memo[key] = test.numerical.discretise(base.tick)
         _, z0, n = test.inputs(base.tick)
-        case = LockstepCase(base.with_(calibration=char.calibration), memo[key], stepper.block, z0, n, test.loop)
         reference_mass = float(_get(config, "reference_mass")) or char.equivalent_mass
+        # the arm test's monitors, as the default path runs them (milsim.arm_run.run_test)
+        watch = functools.partial(default_monitors, numerical=test.numerical, reference_mass=reference_mass)
+        case = LockstepCase(base.with_(calibration=char.calibration), memo[key], stepper.block, z0, n, test.loop,
+                            watch)
         return _ChirpCase(index, columns, name, case, test.numerical, reference_mass, base.tick,
                           time.perf_counter() - start)
 
@@ -221,12 +229,22 @@ class LockstepRunner:
                 continue
             for part in (group[i:i + RTHS_BATCH] for i in range(0, len(group), RTHS_BATCH)):
                 start = time.perf_counter()
+                # the runs reduced to their J1-J9 as they go (no traces: a row keeps only its metrics)
                 results = simulate_many([g[3] for g in part], [g[4] for g in part], sim, [g[5] for g in part],
-                                        ground_motion=part[0][6], reference=part[0][7])
+                                        ground_motion=part[0][6], reference=part[0][7], output="metrics",
+                                        threads=self.nthread or os.cpu_count() or 1)
                 share = (time.perf_counter() - start) / len(part)
                 for (index, columns, label, *_, prepare_s), result in zip(part, results):
-                    out = adapter.outcome(label, result)
-                    rows[index] = _row(columns, out.status, out.completed, prepare_s + share, out.metrics)
+                    if result.completed and result.criteria is None:  # criteria undefined: the default path says why
+                        rows[index] = case_row(spec, adapter, index)
+                        continue
+                    # RTHSAdapter.outcome's row, from the reduced criteria
+                    if result.completed:
+                        status, metrics = "completed", {"controller_label": label,
+                                                        **scalar_metrics(result.criteria.as_dict())}
+                    else:
+                        status, metrics = f"aborted: {result.reason}", {"controller_label": label}
+                    rows[index] = _row(columns, status, result.completed, prepare_s + share, metrics)
         return [rows[i] for i in cases]
 
 
