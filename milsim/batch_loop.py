@@ -29,13 +29,19 @@ that rig alone, bit for bit (``tests/test_batch_loop.py``):
   warning) decide
   whether a tick needs the per-rig check at all.
 - **delays** on z0, f, z1d and z1c (``LoopConfig.delays``, per rig) are rings of ``(ticks, n)`` rows.
-- **interlocks**: a rig's own monitors (``Rig.interlocks()``, the actuator's capacity on z1c,
-  :class:`milsim.monitors.ActuatorCapacity`) are stepped for every rig at once and consulted, through each
-  rig's own monitor, for a rig outside its warn box, after its faults, as the loop consults them.
+- **interlocks and monitors**: a rig's own interlocks (``Rig.interlocks()``, the actuator's capacity on
+  z1c, :class:`milsim.monitors.ActuatorCapacity`) merged with the case's own monitors
+  (:attr:`LockstepCase.monitors`, e.g. the arm tests' :func:`milsim.arm_run.default_monitors`: the valve
+  drive on u_raw, the tracking indicator and delay estimate on (z1d, z1)) as ``run_loop`` merges them. Each is
+  stepped for every rig at once with its compiled check's floating-point operations; a rig's own monitor
+  object gives the verdict (its ``examine``) only where it can matter -- a stop, or its one warning not yet
+  given -- after the rig's faults and in the loop's order of monitors, so reasons and stopping ticks are
+  ``run_loop``'s (``tests/test_batch_loop.py``, every monitor tripped).
 
 Not vectorised (a lockstep run refuses them with the reason, and the sweep runs such cases one at a time):
 compensators that are not linear time-invariant or that need the measured displacement (adaptive ones),
-converters, displacement noise, monitors, and rigs not driven by the valve plugin. Poses are not stored.
+converters, displacement noise, other monitors (e.g. a delay estimate by Darby's or Ahmadizadeh's
+estimator), and rigs not driven by the valve plugin. Poses are not stored.
 
 Cost: a tick is about thirty numpy operations over the rigs besides ``Batch.step``. Measured on this
 machine (``milsim bench --only batch``, 11 s chirps, two threads, other processes on the cores): the loop
@@ -47,7 +53,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
-from typing import Sequence
+from typing import Callable, Sequence
 
 import mujoco
 import mujoco.batch
@@ -83,6 +89,12 @@ class LockstepCase:
         Input [m] and force noise [N] at every tick (the run's length).
     loop : LoopConfig
         Delays (z0, f, z1d, z1c) and the observables to record.
+    monitors : callable, optional
+        ``monitors(rig) -> dict``: the monitors :func:`milsim.loop.run_loop` is given for this case, built
+        for the case's :class:`Rig` (e.g. :func:`milsim.arm_run.default_monitors` with the case's numerical
+        part and reference mass, as the arm tests run them); merged over the rig's own interlocks as
+        ``run_loop`` merges them. Vectorised: an actuator capacity on ``z1c``, a valve drive on ``u_raw`` and
+        the tracking indicator and least-squares delay estimate on ``("z1d", "z1")`` (alone or grouped).
     """
 
     rig: RigConfig
@@ -91,6 +103,7 @@ class LockstepCase:
     z0: np.ndarray
     n: np.ndarray
     loop: LoopConfig = field(default_factory=LoopConfig)
+    monitors: Callable[[Rig], dict] | None = None
 
 
 def lockstep_refusal(loop: LoopConfig, compensator=None) -> str | None:
@@ -174,20 +187,14 @@ class _Interlocks:
         self.warned_dx = np.zeros(n, dtype=bool)
 
     @staticmethod
-    def of(rigs: list[Rig], which: list[int]) -> "_Interlocks | None":
-        """The cases' interlocks (one monitor each), None when the rigs have none."""
-        per_case = [rigs[j].interlocks() if hasattr(rigs[j], "interlocks") else {} for j in which]
-        if not any(per_case):
+    def of(monitors: list) -> "_Interlocks | None":
+        """The cases' capacity monitors on z1c (one each, or None for every case), vectorised."""
+        if all(m is None for m in monitors):
             return None
-        monitors = []
-        for watched in per_case:
-            if set(watched) != {"z1c"}:
-                raise ValueError(f"interlocks on {', '.join(sorted(watched)) or 'nothing'} are not vectorised "
-                                 "(only a demand's capacity, on z1c)")
-            monitor = watched["z1c"]
-            if not all(hasattr(monitor, a) for a in ("alphas", "_x_warn", "_dx_warn", "examine")):
-                raise ValueError(f"the interlock {type(monitor).__name__} is not vectorised")
-            monitors.append(monitor)
+        for monitor in monitors:
+            if monitor is None or not all(hasattr(monitor, a) for a in ("alphas", "_x_warn", "_dx_warn", "examine")):
+                raise ValueError(f"the monitor of z1c {type(monitor).__name__} is not vectorised "
+                                 "(only an actuator capacity, on every case)")
         return _Interlocks(monitors)
 
     def step(self, z1c: np.ndarray, z1c_max: float, z1c_min: float) -> bool:
@@ -243,6 +250,226 @@ class _Interlocks:
         self.warned_x[i] = monitor._warned["stroke"]
         self.warned_dx[i] = monitor._warned["velocity"]
         return reason
+
+
+class _Drive:
+    """The cases' valve-drive interlocks on u_raw (:class:`milsim.monitors.ValveDrive`), vectorised: each rig's
+    count of consecutive ticks saturated one way, and the monitor's own ``examine`` for a rig past its warn
+    count whose verdict can matter (past its abort count, or its one warning not given yet)."""
+
+    def __init__(self, monitors: list):
+        self.monitors = monitors
+        n = len(monitors)
+        self.level = np.array([m.level for m in monitors])
+        self.low = float(self.level.min())
+        self.n_warn = np.array([m._n_warn for m in monitors])
+        self.n_abort = np.array([m._n_abort for m in monitors])
+        self.warn_low = int(self.n_warn.min())
+        self.run = np.zeros(n, dtype=np.int64)
+        self.warned = np.zeros(n, dtype=bool)
+        for m in monitors:
+            m.reset()
+
+    def step(self, u_raw: np.ndarray) -> bool:
+        """Count this tick's drive (the monitor's ``check``); True if some rig is past its warn count."""
+        run = self.run
+        if u_raw.max() < self.low and u_raw.min() > -self.low:  # the common tick: nothing saturated
+            if run.any():
+                run[:] = 0
+            return False
+        up, down = u_raw >= self.level, u_raw <= -self.level
+        self.run = run = np.where(up, np.maximum(run, 0) + 1, np.where(down, np.minimum(run, 0) - 1, 0))
+        return bool(np.abs(run).max() > self.warn_low)
+
+    def candidates(self) -> np.ndarray:
+        size = np.abs(self.run)
+        return (size > self.n_abort) | ((size > self.n_warn) & ~self.warned)
+
+    def check(self, i: int, k: int) -> str | None:
+        monitor = self.monitors[i]
+        reason = monitor.examine(k, int(self.run[i]))
+        self.warned[i] = monitor._warned
+        return reason
+
+    def stop(self, rigs: np.ndarray) -> None:
+        self.run[rigs] = 0
+
+
+class _Delays:
+    """The cases' tracking monitors on (z1d, z1) (:class:`milsim.monitors.TrackingIndicator`, the
+    least-squares :class:`milsim.monitors.DelayEstimate`, in the case's order), vectorised: each member's
+    window sums stepped with the same floating-point operations as its compiled check, the delay judged
+    over every rig at once, and the member's own ``examine`` called only for a rig whose verdict can matter
+    (a stop: above the abort fraction for ``persist``; or its one warning not given yet)."""
+
+    def __init__(self, members: list[list]):
+        # members[i]: case i's monitors of (z1d, z1), in their order; every case has the same kinds
+        self.members = members
+        n = len(members)
+        self.kinds = [type(m).__name__ for m in members[0]]
+        self.slots = []
+        for j, kind in enumerate(self.kinds):
+            ms = [row[j] for row in members]
+            slot = {
+                "kind": kind, "monitors": ms,
+                "forget": np.array([m.forget for m in ms]),
+                "settle": int(min(m._settle for m in ms)), "settle_of": np.array([m._settle for m in ms]),
+                "nw": np.array([m._nw for m in ms]),
+                "tick": np.array([m.tick for m in ms]),
+                "abort": np.array([m.abort * m.limit for m in ms]),
+                "warn": np.array([m.warn * m.limit for m in ms]),
+                "persist": np.array([m._persist_ticks for m in ms]),
+                "num": np.zeros(n), "den": np.zeros(n), "c1": np.zeros(n), "c2": np.zeros(n), "m1": np.zeros(n),
+                "above": np.zeros(n, dtype=np.int64), "warned": np.zeros(n, dtype=bool),
+                "hot": np.zeros(n, dtype=bool), "candidates": np.zeros(n, dtype=bool),
+            }
+            self.slots.append(slot)
+            for m in ms:
+                m.reset()
+        self.t1, self.t2 = np.empty(n), np.empty(n)
+
+    @staticmethod
+    def vectorised(monitor) -> list | None:
+        """The members of a (z1d, z1) monitor this class vectorises, or None."""
+        from milsim.monitors import DelayEstimate, MonitorGroup, TrackingIndicator
+
+        members = list(monitor.monitors) if isinstance(monitor, MonitorGroup) else [monitor]
+        for m in members:
+            if type(m) is TrackingIndicator:
+                continue
+            if type(m) is DelayEstimate and m._estimator is None:
+                continue
+            return None
+        return members
+
+    def step(self, k: int, z1d: np.ndarray, z1: np.ndarray) -> bool:
+        """This tick's window sums (the members' checks); True if some rig's delay is above its warn fraction
+        (past the window, the command moved)."""
+        t1, t2 = self.t1, self.t2
+        watch = False
+        for slot in self.slots:
+            num, den, c1 = slot["num"], slot["den"], slot["c1"]
+            f = slot["forget"]
+            if slot["kind"] == "TrackingIndicator":
+                if k >= 1:
+                    # inc = 0.5 * (c1 * z1 - m1 * z1d)
+                    np.multiply(c1, z1, out=t1)
+                    np.multiply(slot["m1"], z1d, out=t2)
+                    t1 -= t2
+                    t1 *= 0.5
+                    if k >= 2:
+                        num *= f
+                        num += t1
+                        # den = forget * den + 0.5 * (c1 * c1 - c2 * z1d)
+                        np.multiply(c1, c1, out=t1)
+                        np.multiply(slot["c2"], z1d, out=t2)
+                        t1 -= t2
+                        t1 *= 0.5
+                        den *= f
+                        den += t1
+                slot["c2"], slot["c1"] = c1, slot["c2"]
+                np.copyto(slot["c1"], z1d)
+                np.copyto(slot["m1"], z1)
+            else:  # the least-squares delay estimate
+                if k >= 1:
+                    np.subtract(z1d, c1, out=t2)          # dc = z1d - c1
+                    np.subtract(z1d, z1, out=t1)          # (z1d - z1) * dc
+                    t1 *= t2
+                    num *= f
+                    num += t1
+                    t2 *= t2                               # dc * dc
+                    den *= f
+                    den += t2
+                np.copyto(c1, z1d)
+            hot = slot["hot"]
+            if k >= slot["settle"]:
+                # the compiled judge: k >= settle and den > 0 and |num| > nw den
+                np.multiply(slot["nw"], den, out=t1)
+                now = ((num > t1) | (num < -t1)) & (den > 0.0) & (k >= slot["settle_of"])
+            else:
+                now = np.zeros_like(hot)
+            above = slot["above"]
+            if now.any():
+                d = slot["tick"] * num / den
+                size = np.abs(d)
+                over = now & (size > slot["abort"])
+                new_above = np.where(over, above + 1, 0)
+                slot["candidates"] = now & ((new_above >= slot["persist"]) | ((size > slot["warn"]) & ~slot["warned"]))
+                slot["next_above"] = new_above
+                watch = watch or bool(slot["candidates"].any())
+                slot["pending"] = True
+            else:
+                if hot.any():
+                    above[:] = 0  # leaving the hot ticks resets the count (the compiled judge's elif)
+                slot["pending"] = False
+            slot["hot"] = now
+        return watch
+
+    def settle(self) -> None:
+        """The counts after this tick's judge (for the rigs not examined: examine's own count)."""
+        for slot in self.slots:
+            if slot["pending"]:
+                slot["above"] = slot["next_above"]
+
+    def check(self, i: int, k: int) -> str | None:
+        """Rig i's members in order: the first reason, from the member's own ``examine``."""
+        for slot in self.slots:
+            if not slot["pending"] or not slot["candidates"][i]:
+                continue
+            monitor = slot["monitors"][i]
+            # the member's count before this tick, then its own verdict (which counts this tick)
+            monitor._above = int(slot["above"][i])
+            reason = monitor.examine(k, float(slot["num"][i]), float(slot["den"][i]))
+            slot["warned"][i] = monitor._warned
+            if reason is not None:
+                return reason
+        return None
+
+    def wants(self) -> np.ndarray | None:
+        masks = [slot["candidates"] for slot in self.slots if slot["pending"]]
+        if not masks:
+            return None
+        out = masks[0].copy()
+        for m in masks[1:]:
+            out |= m
+        return out
+
+
+def _case_monitors(cases, rigs: list[Rig], which: list[int]):
+    """Every case's monitors as ``run_loop`` merges them (the rig's interlocks, then the case's own, a monitor
+    of the same signal replacing the interlock), split into the vectorised kinds: (capacity, drive,
+    delays), each a list over cases or None."""
+    merged = []
+    for i, case in enumerate(cases):
+        rig = rigs[which[i]]
+        own = rig.interlocks() if hasattr(rig, "interlocks") else {}
+        extra = case.monitors(rig) if case.monitors is not None else {}
+        merged.append({**own, **extra})
+    keys = list(merged[0])
+    for i, m in enumerate(merged):
+        if list(m) != keys:
+            raise ValueError(f"case {i}: every case of a lockstep run must have the same monitors "
+                             f"({', '.join(map(str, keys)) or 'none'}), it has {', '.join(map(str, m)) or 'none'}")
+    known = ["z1c", "u_raw", ("z1d", "z1")]
+    order = [k for k in known if k in keys]
+    if any(k not in known for k in keys) or keys != order:
+        raise ValueError(f"monitors of {', '.join(map(str, keys))} are not vectorised (only, in this order: "
+                         "z1c, u_raw, (z1d, z1))")
+    from milsim.monitors import ValveDrive
+
+    capacity = [m["z1c"] for m in merged] if "z1c" in keys else None
+    drive = None
+    if "u_raw" in keys:
+        drive = [m["u_raw"] for m in merged]
+        if not all(type(d) is ValveDrive for d in drive):
+            raise ValueError("the monitor of u_raw is not vectorised (only a valve drive)")
+    delays = None
+    if ("z1d", "z1") in keys:
+        delays = [_Delays.vectorised(m[("z1d", "z1")]) for m in merged]
+        if any(d is None for d in delays) or len({tuple(type(x).__name__ for x in d) for d in delays}) != 1:
+            raise ValueError("the monitors of (z1d, z1) are not vectorised (only the tracking indicator and the "
+                             "least-squares delay estimate, the same on every case)")
+    return capacity, drive, delays
 
 
 def _templates(cases: Sequence[LockstepCase]) -> tuple[list[Rig], list[int], list[RigConfig]]:
@@ -403,7 +630,18 @@ def run_lockstep(cases: Sequence[LockstepCase], *, nthread: int = 0, record: Seq
 
     numerical = LinearBank([c.numerical for c in cases])
     compensator = LinearBank([c.compensator for c in cases])
-    interlocks = _Interlocks.of(rigs, which)
+    capacity, drive_monitors, delay_monitors = _case_monitors(cases, rigs, which)
+    interlocks = _Interlocks.of(capacity) if capacity is not None else None
+    drive = _Drive(drive_monitors) if drive_monitors is not None else None
+    tracking = _Delays(delay_monitors) if delay_monitors is not None else None
+    u_raw_col = None
+    if drive is not None:
+        if "u_raw" not in lead.observables:
+            raise ValueError("a valve-drive monitor needs the rig's u_raw observable")
+        o = lead.observables["u_raw"]
+        if o.stage == "sense" or o.field not in ("plugin_state", "act", "sensordata"):
+            raise ValueError("the valve-drive monitor's u_raw must be read after the physics step")
+        u_raw_col = {"plugin_state": ps, "act": act, "sensordata": sd}[o.field][:, int(o.index)]
     horner = np.empty(n)
     scratch = np.empty(n)
     demand = np.empty(n)
@@ -463,6 +701,9 @@ def run_lockstep(cases: Sequence[LockstepCase], *, nthread: int = 0, record: Seq
             else:
                 z1c_ring.push(k, z1c, demand)
                 np.copyto(ctrl_col, demand)
+            # the tracking monitors' sums on this tick's z1d and z1 (sensed at the tick; read before the row of
+            # z1 is written below, which an unrecorded z1 shares)
+            delay_watch = tracking is not None and tracking.step(k, z1d, rec_z1[k])
             step(ids, substeps, _STAGE_VEL)
             for trace_rows, stage, col in advance_obs:
                 np.copyto(trace_rows[k], col)
@@ -478,10 +719,12 @@ def run_lockstep(cases: Sequence[LockstepCase], *, nthread: int = 0, record: Seq
             flagged = (not (z1c_max < DEMAND_LIMIT and z1c_min > -DEMAND_LIMIT) or es_col.any()
                        or nan_check != nan_check or not (x.max() <= limit_low and x.min() >= -limit_low)
                        or warned.any())
+            drive_watch = drive is not None and drive.step(u_raw_col)
             done = stops_at.get(k + 1)
-            if flagged or watch or done is not None:
+            if flagged or watch or drive_watch or delay_watch or done is not None:
                 newly = _stop_rigs(k, z1c, x, limit, es_col, act0, warned, active, reasons, rigs, which, batch,
-                                   flagged, done, interlocks if watch else None, (sd, ps, act))
+                                   flagged, done, interlocks if watch else None, (sd, ps, act),
+                                   drive if drive_watch else None, tracking if delay_watch else None)
                 if newly.size:
                     ends[newly] = k + 1
                     for i in newly.tolist():
@@ -494,10 +737,14 @@ def run_lockstep(cases: Sequence[LockstepCase], *, nthread: int = 0, record: Seq
                     warned[newly] = 0
                     if interlocks is not None:  # its demand is 0 from now on: its lags too
                         interlocks.stop(newly)
+                    if drive is not None:
+                        drive.stop(newly)
                     if not active.any():
                         break
                     ids = np.flatnonzero(active).astype(np.int32)
                     stopped = np.flatnonzero(~active)
+            if tracking is not None:
+                tracking.settle()
             if progress is not None and k % 1000 == 0:
                 progress(k, total)
     wall = time.perf_counter() - start
@@ -574,21 +821,25 @@ def _settle(batch, rigs: list[Rig], which: list[int], configs: list[RigConfig], 
 
 
 def _stop_rigs(k, z1c, x, limit, es_col, act0, warned, active, reasons, rigs, which, batch, flagged,
-               done, interlocks=None, fields=None) -> np.ndarray:
+               done, interlocks=None, fields=None, drive=None, delays=None) -> np.ndarray:
     """The rigs that stop at tick k, in the loop's order of checks: the demand's divergence, then the rig's
     own fault (its :meth:`Rig.fault`, run on a copy of the rig's values), then its interlocks, then the end of
     its input. Only a tick flagged by the loop's reductions runs the fault checks (no rig has a fault
     otherwise), on the rigs its reductions point at; the interlocks examine only their
     :meth:`_Interlocks.candidates`."""
     newly = []
-    if flagged or interlocks is not None:
+    if flagged or interlocks is not None or drive is not None or delays is not None:
         faulty = np.zeros(len(active), dtype=bool)
         if flagged:
             faulty = (~(np.abs(z1c) < DEMAND_LIMIT) | (es_col != 0.0) | (act0 != act0) | ~(np.abs(x) <= limit)
                       | warned.any(axis=1))
-        examined = interlocks.candidates(z1c) if interlocks is not None else np.zeros(len(active), dtype=bool)
+        none = np.zeros(len(active), dtype=bool)
+        examined = interlocks.candidates(z1c) if interlocks is not None else none
+        driven = drive.candidates() if drive is not None else none
+        delayed = delays.wants() if delays is not None else None
+        delayed = none if delayed is None else delayed
         sd, ps, act = fields if fields is not None else (batch.bind(f) for f in ("sensordata", "plugin_state", "act"))
-        for i in np.flatnonzero((faulty | examined) & active).tolist():
+        for i in np.flatnonzero((faulty | examined | driven | delayed) & active).tolist():
             reason = None
             if faulty[i]:
                 if not -DEMAND_LIMIT < z1c[i] < DEMAND_LIMIT:
@@ -602,6 +853,10 @@ def _stop_rigs(k, z1c, x, limit, es_col, act0, warned, active, reasons, rigs, wh
                     reason = rig.fault()
             if reason is None and examined[i]:
                 reason = interlocks.check(i, k, float(z1c[i]))
+            if reason is None and driven[i]:
+                reason = drive.check(i, k)
+            if reason is None and delayed[i]:
+                reason = delays.check(i, k)
             if reason is not None:
                 reasons[i] = reason
                 active[i] = False

@@ -246,3 +246,63 @@ def test_runner_rows_equal_the_default_runners(tmp_path, characterised_arm, monk
     statuses = [r["status"].split(":")[0] for r in want]
     assert {"completed", "aborted", "rejected"} <= set(statuses)
     assert all(r["wall_time_s"] > 0 for r in got)
+
+
+def _strict_monitors(rig):
+    """Tight limits, so that short runs trip them: a valve drive of 6 ms (stops after 5 saturated ticks),
+    the tracking indicator and the delay estimate at 90 ms (stop above 72 ms held 0.1 s, judged after a
+    0.3 s window); the rig's own capacity interlock stays."""
+    from milsim.monitors import DelayEstimate, MonitorGroup, TrackingIndicator, ValveDrive
+
+    return {"u_raw": ValveDrive(0.006, rig.tick),
+            ("z1d", "z1"): MonitorGroup(TrackingIndicator(0.09, rig.tick, window=0.3, persist=0.1),
+                                        DelayEstimate(0.09, rig.tick, window=0.3, persist=0.1))}
+
+
+def _permissive_capacity(rig):
+    """:func:`_strict_monitors` with a capacity of 1 m and 10 m/s on z1c, which replaces the rig's own (as a
+    monitor given to run_loop replaces the interlock): the inverse models then run into the valve drive."""
+    from milsim import thesis
+    from milsim.monitors import ActuatorCapacity
+
+    return {"z1c": ActuatorCapacity(1.0, 10.0, rig.tick, den=tuple(thesis.ARM_ACTUATOR_DEN)), **_strict_monitors(rig)}
+
+
+def test_the_arm_tests_monitors_stop_a_rig_as_run_loop_does(characterised_arm):
+    """The monitors the arm tests add (milsim.arm_run.default_monitors: a valve drive on u_raw, the tracking
+    indicator and delay estimate on (z1d, z1)) are vectorised: each case's reason, stopping tick and traces
+    are run_loop's with the same monitors. The cases trip each monitor (the delay estimate on an uncompensated
+    rig, the tracking indicator on a slow-valve one, the valve drive on the inverse models) and others run
+    through."""
+    nominal = characterised_arm.calibrated_config
+    strict = [_case(nominal, "hinf-rig", 0), _case(nominal, "none", 1),
+              _case(nominal.with_(plugin={"ps": 0.5 * 3.8e6}), "none", 5),
+              _case(nominal, "extrapolation-1", 4)]
+    loose = [_case(nominal, "inverse", 7), _case(nominal, "extrapolation-2", 10), _case(nominal, "hinf-rig", 9)]
+    kinds = set()
+    for made, factory in ((strict, _strict_monitors), (loose, _permissive_capacity)):
+        cases = [dataclasses.replace(c, monitors=factory) for c, _ in made]
+        results = run_lockstep(cases, nthread=2)
+        for case, (_, name), got in zip(cases, made, results):
+            rig = Rig(case.rig)
+            ref = run_loop(rig, case.numerical.stepper(), compensators.get(name).stepper(TICK), case.z0, case.n,
+                           monitors=factory(rig))
+            assert (got.ticks, got.reason) == (ref.ticks, ref.reason), name
+            for key, values in ref.signals.items():
+                assert np.array_equal(got.signals[key], values), f"{name}: {key}"
+            kinds.add(None if ref.reason is None else ref.reason.split(":")[0])
+    assert kinds == {None, "valve drive", "tracking indicator", "delay estimate"}
+
+
+def test_monitors_it_cannot_vectorise_are_refused(characterised_arm):
+    from milsim.monitors import DelayEstimate
+
+    nominal = characterised_arm.calibrated_config
+    case, _ = _case(nominal, "none", 0, duration=0.5)
+    darby = dataclasses.replace(case, monitors=lambda rig: {("z1d", "z1"): DelayEstimate(0.1, rig.tick,
+                                                                                            estimator="darby")})
+    with pytest.raises(ValueError, match=r"monitors of \(z1d, z1\) are not vectorised"):
+        run_lockstep([darby])
+    other = dataclasses.replace(case, monitors=lambda rig: {"f": DelayEstimate(0.1, rig.tick)})
+    with pytest.raises(ValueError, match="monitors of z1c, f are not vectorised"):
+        run_lockstep([other])
