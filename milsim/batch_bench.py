@@ -69,11 +69,14 @@ class _Bare:
 
 
 def chirp_lockstep(blocks: Mapping[str, DiscreteSS], *, n: int = 64, nthread: int = 2, duration: float = 10.0,
-                   repeats: int = 2, calibration=None) -> dict:
+                   repeats: int = 2, calibration=None, reference_mass: float | None = None) -> dict:
     """``n`` perturbed arm rigs (bulk modulus, supply pressure, spool bandwidth, friction within +-20 %, a
     noise seed each) under the given compensators in turn, on the chirp test of ``duration`` s (the ratio
-    does not depend on it), against bare stepping."""
-    from milsim.arm_run import ChirpTest
+    does not depend on it), against bare stepping. With ``reference_mass`` [kg] each case runs the arm
+    tests' monitors as a sweep does (:func:`milsim.arm_run.default_monitors`), else the rigs' interlocks."""
+    import functools
+
+    from milsim.arm_run import ChirpTest, default_monitors
     from milsim.arm_rig import rig_config
     from milsim.batch_loop import LockstepCase, run_lockstep
     from milsim.noise import RigNoise
@@ -90,8 +93,10 @@ def chirp_lockstep(blocks: Mapping[str, DiscreteSS], *, n: int = 64, nthread: in
         config = rig_config(plugin=plugin, calibration=calibration)
         test = ChirpTest(chirp=Chirp(duration=duration), noise=RigNoise(seed=i))
         _, z0, noise = test.inputs(config.tick)
+        watch = (None if reference_mass is None else
+                 functools.partial(default_monitors, numerical=test.numerical, reference_mass=reference_mass))
         cases.append(LockstepCase(config, test.numerical.discretise(config.tick), blocks[names[i % len(names)]],
-                                  z0, noise))
+                                  z0, noise, test.loop, watch))
     templates = [Rig(c.rig.with_(settle_time=0.0)) for c in cases]
     lead = templates[0]
     models, substeps = [r.model for r in templates], lead.substeps
@@ -118,6 +123,7 @@ def chirp_lockstep(blocks: Mapping[str, DiscreteSS], *, n: int = 64, nthread: in
     bare_rate = n * ticks / best_bare  # rig-ticks per second
     settle_ticks = n * int(round(cases[0].rig.settle_time / lead.model.opt.timestep)) / substeps
     return {"rigs": n, "threads": nthread, "ticks": ticks, "completed": completed, "compensators": names,
+            "monitors": "default_monitors" if reference_mass is not None else "interlocks",
             "rig_ticks_run": run_ticks, "bare_batch_step_s": best_bare, "lockstep_loop_s": best_loop,
             "lockstep_run_s": best_run, "bare_us_per_simulation_step": 1e6 * best_bare / (n * ticks * substeps),
             "loop_throughput_ratio": run_ticks / best_loop / bare_rate,

@@ -222,8 +222,10 @@ def bench_batch(repeats: int = 2) -> dict:
 
     names = ("none", "lowpass-inverse", "hinf-c3", "hinf-rig", "extrapolation-1")
     blocks = {name: compensators.get(name).stepper(1e-3).block for name in names}
-    calibration = characterise(rig_config()).calibration
-    out = {f"chirp_lockstep_{n}": batch_bench.chirp_lockstep(blocks, n=n, repeats=repeats, calibration=calibration)
+    char = characterise(rig_config())
+    # the arm tests' monitors on every rig, as a sweep runs them
+    out = {f"chirp_lockstep_{n}": batch_bench.chirp_lockstep(blocks, n=n, repeats=repeats, calibration=char.calibration,
+                                                             reference_mass=char.equivalent_mass)
            for n in (64, 256)}
 
     def controllers():
