@@ -11,8 +11,9 @@ measured within one run, because the machines are shared:
   physics steps too (as ticks of ``substeps`` steps), which a sweep must run on every distinct rig: that is
   the whole run's physics over the whole run's time, against bare stepping's.
   The two are timed alternately, best of ``repeats``, so that a change of the machine's load hits both.
-- :func:`linear_plants`: vRTHS runs vectorised over perturbed plants (:func:`milsim.rths_batch.simulate_many`):
-  plant-seconds per wall second (target 5000), the ticks alone and with the per-run setup.
+- :func:`linear_plants`: vRTHS runs vectorised over perturbed plants (:func:`milsim.rths_batch.simulate_many`),
+  each configuration in a fresh process: plant-seconds per wall second of the whole call, setup included, and
+  of its tick loop; the sweep's path (the runs reduced to J1-J9) against the target of 5000.
 - :func:`sweep_memory`: peak resident memory of a chunked chirp sweep of ``small`` and of ``large`` cases, each
   in a fresh process (its ``VmHWM``, Linux): the traces of one chunk at a time, so the two peaks are equal
   whatever the number of cases.
@@ -134,49 +135,105 @@ def chirp_lockstep(blocks: Mapping[str, DiscreteSS], *, n: int = 64, nthread: in
             "bare_rig_seconds_per_wall_s": bare_rate * tick}
 
 
+_LINEAR_SCRIPT = r"""
+import hashlib, importlib, json, math, sys, time
+import numpy as np
+from milsim import rths
+from milsim.rths_batch import LAST_LOOP, simulate_many
+args = json.loads(sys.argv[1])
+module, name = args["controllers"].split(":")
+make = getattr(importlib.import_module(module), name)
+n, options = args["n"], args["options"]
+config = rths.SimulationConfig(start=args["start"], duration=args["duration"])
+record = rths.load_ground_motion(config.ground_motion, config.scale, config.start, config.duration)
+reference = rths.reference_response(config, record.sampled(config.tick))
+plants = rths.perturbed_plants(n, 2020)
+controllers = []
+while len(controllers) < n:
+    controllers += make()
+controllers = controllers[:n]
+if options.get("compiled", True):
+    import milsim.plugin._rths  # its import is not the call's
+begin, cpu = time.perf_counter(), time.process_time()
+results = simulate_many(controllers, plants, config, list(range(n)), ground_motion=record, reference=reference,
+                        **options)
+total, cpu = time.perf_counter() - begin, time.process_time() - cpu
+out = {"call_s": total, "process_cpu_s": cpu, "loop_s": LAST_LOOP["wall_s"], "loop_thread_cpu_s": LAST_LOOP["thread_cpu_s"]}
+if options.get("output", "traces") == "traces":
+    out["ticks"] = sum(int(r.t.size) for r in results)
+    digest = hashlib.sha256()
+    for r in results:
+        for k in ("x_t", "x_m", "r", "u", "f", "force"):
+            digest.update(np.ascontiguousarray(getattr(r, k)).tobytes())
+        digest.update(repr((r.completed, r.reason)).encode())
+    out["traces_sha256"] = digest.hexdigest()
+    # the criteria of the traces (what the reduced runs are checked against)
+    out["criteria"] = [rths.criteria(r).as_dict() if r.completed else None for r in results]
+else:
+    out["ticks"] = sum(r.ticks for r in results)
+    out["criteria"] = [r.criteria.as_dict() if r.criteria is not None else None for r in results]
+out["simulated_plant_s"] = out["ticks"] * config.tick
+print(json.dumps(out))
+"""
+
+
 def linear_plants(controllers, *, n: int = 256, duration: float = 10.0, start: float = 5.0,
                   threads: tuple[int, ...] = (1, 2)) -> dict:
-    """``controllers()`` -> the controllers of one group (cycled over ``n`` runs): the vRTHS loop on ``n``
-    perturbed plants (the benchmark's trials of seed 2020) over ``duration`` s of El Centro from ``start``, in
-    the compiled kernel (:mod:`milsim.rths_batch`) on each of ``threads`` and in the numpy loop it replaces,
-    in the same run: plant-seconds per wall second of the loop (and of the loop's CPU time, which the
-    machine's other load does not inflate), and whether every run's traces equal the numpy loop's."""
-    import numpy as np
+    """``controllers()`` -> the controllers of one group (cycled over ``n`` runs; a module-level function, which
+    each run imports): the vRTHS loop on ``n`` perturbed plants (the benchmark's trials of seed 2020) over
+    ``duration`` s of El Centro from ``start``, each configuration in a fresh process (so that none starts on
+    a heap an earlier one warmed; the inputs built before the clock): the numpy loop, the compiled loop with
+    traces on each of ``threads``, and the sweep's path, the compiled loop reduced to J1-J9
+    (``output="metrics"``, as :mod:`milsim.sweep.batch_runner` calls it) on each of ``threads``.
 
-    from milsim import rths
-    from milsim.rths_batch import LAST_LOOP, simulate_many
-
-    config = rths.SimulationConfig(start=start, duration=duration)
-    record = rths.load_ground_motion(config.ground_motion, config.scale, config.start, config.duration)
-    reference = rths.reference_response(config, record.sampled(config.tick))
-    plants = rths.perturbed_plants(n, 2020)
+    ``plant_seconds_per_wall_s`` of each is the whole :func:`milsim.rths_batch.simulate_many` call, setup
+    included; ``loop_plant_seconds_per_wall_s`` the tick loop alone. Checks: the compiled traces equal the
+    numpy loop's (a digest of every trace), the reduced criteria those of the numpy loop's traces (J1 and the
+    peaks equal, the NRMS errors within 1e-12 relative: ``max_nrms_rel_diff``). The figure against issue 13's
+    target is the sweep path's best."""
+    target = f"{controllers.__module__}:{controllers.__qualname__}"
+    if "<locals>" in target:
+        raise ValueError(f"controllers must be a module-level function (each run imports it), got {target}")
     out: dict = {"plants": n}
+    configs = [("numpy", {"compiled": False})]
+    configs += [(f"compiled_{t}_thread{'s' if t > 1 else ''}", {"compiled": True, "threads": t}) for t in threads]
+    configs += [(f"sweep_path_{t}_thread{'s' if t > 1 else ''}", {"compiled": True, "threads": t, "output": "metrics"})
+                for t in threads]
     runs = {}
-    for label, options in [("numpy", {"compiled": False}),
-                           *((f"compiled_{t}_thread{'s' if t > 1 else ''}", {"compiled": True, "threads": t})
-                             for t in threads)]:
-        begin, cpu = time.perf_counter(), time.process_time()
-        results = simulate_many(_fresh(controllers, n), plants, config, list(range(n)), ground_motion=record,
-                                reference=reference, **options)
-        total, cpu = time.perf_counter() - begin, time.process_time() - cpu
-        loop = results[0].wall_time
-        loop_cpu = LAST_LOOP["thread_cpu_s"]
-        sim = sum(r.t.size for r in results) * config.tick
-        runs[label] = results
-        out[label] = {"simulated_plant_s": sim, "loop_s": loop, "with_setup_s": total,
-                      "plant_seconds_per_wall_s": sim / loop, "plant_seconds_per_wall_s_with_setup": sim / total,
-                      "process_cpu_s_with_setup": cpu, "completed": sum(r.completed for r in results)}
+    for label, options in configs:
+        args = {"controllers": target, "n": n, "duration": duration, "start": start, "options": options}
+        done = subprocess.run([sys.executable, "-c", _LINEAR_SCRIPT, json.dumps(args)], capture_output=True,
+                              text=True, check=True)
+        figures = json.loads(done.stdout.strip().splitlines()[-1])
+        runs[label] = figures
+        sim_s = figures["simulated_plant_s"]
+        out[label] = {"simulated_plant_s": sim_s, "call_s": figures["call_s"], "loop_s": figures["loop_s"],
+                      "plant_seconds_per_wall_s": sim_s / figures["call_s"],
+                      "loop_plant_seconds_per_wall_s": sim_s / figures["loop_s"],
+                      "process_cpu_s": figures["process_cpu_s"],
+                      "completed": sum(c is not None for c in figures["criteria"])}
         if options.get("threads", 1) == 1:  # the calling thread's CPU time is the whole loop's
-            out[label].update(loop_thread_cpu_s=loop_cpu, plant_seconds_per_loop_cpu_s=sim / loop_cpu)
-    fields = ("x_t", "x_m", "r", "u", "f", "force")
-    for label, results in runs.items():
-        if label != "numpy":
-            out[label]["equals_numpy"] = all(np.array_equal(getattr(a, k), getattr(b, k))
-                                             for a, b in zip(results, runs["numpy"]) for k in fields)
-            out[label]["speedup_over_numpy"] = out["numpy"]["loop_s"] / out[label]["loop_s"]
-    best = max((v["plant_seconds_per_wall_s"] for k, v in out.items() if k.startswith("compiled")), default=0.0)
+            out[label]["loop_thread_cpu_s"] = figures["loop_thread_cpu_s"]
+    want = runs["numpy"]["criteria"]
+    for label, figures in runs.items():
+        if label.startswith("compiled"):
+            out[label]["equals_numpy"] = figures["traces_sha256"] == runs["numpy"]["traces_sha256"]
+            out[label]["loop_speedup_over_numpy"] = out["numpy"]["loop_s"] / out[label]["loop_s"]
+        elif label.startswith("sweep_path"):
+            exact, worst = True, 0.0
+            for a, b in zip(figures["criteria"], want):
+                if (a is None) != (b is None):
+                    exact = False
+                    continue
+                if a is None:
+                    continue
+                exact &= all(a[k] == b[k] for k in ("J1", "J3", "J5", "J8", "J9"))
+                worst = max([worst] + [abs(a[k] - b[k]) / abs(b[k]) for k in ("J2", "J4", "J6", "J7") if b[k]])
+            out[label]["criteria_equal_numpy"] = bool(exact and worst <= 1e-12)
+            out[label]["max_nrms_rel_diff"] = worst
+    best = max((v["plant_seconds_per_wall_s"] for k, v in out.items() if k.startswith("sweep_path")), default=0.0)
     out["plant_seconds_per_wall_s"] = best
-    out["target_plant_seconds_per_wall_s"] = 5000.0  # issue 13
+    out["target_plant_seconds_per_wall_s"] = 5000.0  # issue 13: the sweep, setup included
     return out
 
 

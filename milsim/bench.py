@@ -228,27 +228,29 @@ def bench_batch(repeats: int = 2) -> dict:
                                                              reference_mass=char.equivalent_mass)
            for n in (64, 256)}
 
-    def controllers():
-        return [rths.sample_controller(), rths.pi_controller(),
-                compensated_controller(compensators.get("extrapolation-3", delay=0.004))]
-
-    out["linear_plants"] = batch_bench.linear_plants(controllers)
+    out["linear_plants"] = batch_bench.linear_plants(linear_plant_controllers)
     out["sweep_memory"] = batch_bench.sweep_memory()
     return out
 
 
-def bench_linear_plants() -> dict:
-    """vRTHS runs vectorised over 256 perturbed plants (:func:`milsim.batch_bench.linear_plants`): the
-    compiled loop on one and two threads against the numpy loop, in one run (target: 5000 plant-seconds per
-    wall second)."""
-    from milsim import batch_bench, compensators, rths
+def linear_plant_controllers() -> list:
+    """The controllers cycled over the linear-plants bench's runs: the sample controller, the sample PI, and the
+    PI with third-order polynomial extrapolation (4 ms)."""
+    from milsim import compensators, rths
     from milsim.compensators.rths import compensated_controller
 
-    def controllers():
-        return [rths.sample_controller(), rths.pi_controller(),
-                compensated_controller(compensators.get("extrapolation-3", delay=0.004))]
+    return [rths.sample_controller(), rths.pi_controller(),
+            compensated_controller(compensators.get("extrapolation-3", delay=0.004))]
 
-    return batch_bench.linear_plants(controllers)
+
+def bench_linear_plants() -> dict:
+    """vRTHS runs vectorised over 256 perturbed plants (:func:`milsim.batch_bench.linear_plants`), each
+    configuration in a fresh process: the sweep's path (the compiled loop reduced to J1-J9, setup included) on
+    one and two threads against the target of 5000 plant-seconds per wall second, beside the compiled loop with
+    traces and the numpy loop."""
+    from milsim import batch_bench
+
+    return batch_bench.linear_plants(linear_plant_controllers)
 
 
 def bench_sweep() -> dict:

@@ -28,17 +28,24 @@ and with runs stopping on the capacity). It stops after a tick whose checks flag
 stop here (the plant's own messages) and it goes on. Runs are independent, so tiles of them may run on
 ``threads`` threads (the kernel releases the GIL).
 
-Speed (issue 13's target: 5000 plant-seconds per wall second; ``milsim bench --only linear-plants``, 256
-perturbed plants, 10 s of El Centro, on this 2-core machine at a load average of 13 to 18 from other jobs,
-so the wall figures are a fraction of a quiet machine's): the numpy loop 33 plant-s per wall second (302 per
-CPU second of the loop), the compiled loop 93 on one thread (747 per CPU second) and 132 on two, 2.8x and
-4.0x the numpy loop in the same run, its traces equal to the numpy loop's. Not reached. Why: the kernel's own
-work is 45 ns of CPU a run and tick, 5370 plant-seconds per CPU second (``python scripts/rths_kernel_cpu.py``:
-the kernel alone on record memory touched before); the rest of the loop's CPU time is the first write of
-the traces (nine planes of 8 bytes a run and tick, 830 MB for this bench) into memory the process touches
-for the first time, which this virtual machine serves at about 3 ns a byte (a 92 MB numpy array: 0.27 s
-of CPU to fill the first time, 0.03 s the second). Writing the results' own arrays directly (no staging
-planes) would halve that memory; it is not done.
+Two outputs: ``output="traces"`` (every run's :class:`milsim.rths.RTHSResult`), and ``output="metrics"``,
+the sweep's path (:mod:`milsim.sweep.batch_runner`): the kernel reduces each run to what J1-J9 need as it goes
+(sums, peaks and J1's cross sums a block of ticks at a time; :func:`_reduced_criteria`), so no trace is
+kept, and each run's sensor noise is drawn 2048 ticks at a time in its tile's thread (the same streams as
+:func:`milsim.rths.simulate.sensor_noises`, bit for bit). Its J1, J3, J5, J8 and J9 equal those of the traces;
+J2, J4, J6 and J7 come from one pass of sums instead of numpy's two-pass standard deviation, within 1e-12
+relative (measured: 4e-15; ``tests/test_rths_batch.py`` checks them against ``rths.criteria`` of
+``rths.simulate`` of each run alone). The setup discretises each distinct plant once (a sweep runs each
+plant under several controllers) and builds no :class:`milsim.rths.ControlPlant` (its scalar stepper compiles
+code) unless a run faults and its message is wanted.
+
+Speed (issue 13's target: 5000 plant-seconds per wall second for the sweep, setup included; ``milsim bench
+--only linear-plants``, 256 perturbed plants, 10 s of El Centro, each configuration in a fresh process): see
+the README's benchmark table for the figures measured on this code. Where the time goes (one thread, CPU
+time, ``cProfile`` of the call): the reduced kernel about 0.8 s, the noise draws 0.3 s (21 million normals),
+the correlation 0.08 s, the setup about 0.2 s. On this 2-core machine shared with other jobs the setup's
+matrix exponentials (768 of 6x6 to 8x8) cost 1.4-8 ms each instead of 0.05 ms: scipy's bundled OpenBLAS
+wakes its second thread for them (``OPENBLAS_NUM_THREADS=1`` takes them back to 0.05 ms, the same bits).
 """
 
 from __future__ import annotations
