@@ -11,7 +11,7 @@ default runner (:class:`milsim.sweep.runner.DefaultRunner`), the wall time apart
   Cases with the same tick share one batch (of at least ``min_rigs``, 8); a rig settles once
   for all its cases.
 - **rths-benchmark**: a case whose controller's blocks are linear runs among the chunk's vectorised plants
-  (:func:`milsim.rths_batch.simulate_many`, ``min_plants`` (32) to :data:`RTHS_BATCH` at once, on ``nthread``
+  (:func:`milsim.rths_batch.simulate_many`, :data:`RTHS_MIN_BATCH` to :data:`RTHS_BATCH` at once, on ``nthread``
   threads), prepared by the adapter's own code (:meth:`milsim.sweep.cases.RTHSAdapter.prepare`); the loop
   reduces each run to its J1-J9 as it goes (``output="metrics"``: no traces; J1 and the peak errors equal
   those of the traces, the NRMS errors to about 1e-14 relative) and the row is ``RTHSAdapter.outcome``'s.
@@ -69,14 +69,15 @@ class LockstepRunner:
         Threads of each batch (0: every CPU of the worker).
     min_rigs, min_plants : int
         Fewest chirp rigs (vRTHS plants) run as a batch; fewer run case by case (where a batch starts to gain,
-        :data:`ARM_MIN_BATCH`).
+        :data:`ARM_MIN_BATCH`; ``min_plants=None``: :data:`RTHS_MIN_BATCH` where the compiled vRTHS loop is
+        built, :data:`RTHS_MIN_BATCH_NUMPY` where not).
     """
 
     resolve: Callable[[str], Any]
     workdir: str
     nthread: int = 0
     min_rigs: int = 8
-    min_plants: int = 32
+    min_plants: int | None = None
 
     @property
     def default(self) -> DefaultRunner:
@@ -200,11 +201,14 @@ class LockstepRunner:
         from dataclasses import replace
 
         from milsim import rths
-        from milsim.rths_batch import refusal, simulate_many
+        from milsim.rths_batch import _kernel, refusal, simulate_many
 
         adapter = adapter_for(spec.experiment, self.resolve, self.workdir)
         rows: dict[int, dict] = {}
         groups: dict[tuple, list] = {}
+        fewest = self.min_plants
+        if fewest is None:
+            fewest = RTHS_MIN_BATCH if _kernel() is not None else RTHS_MIN_BATCH_NUMPY
         for index in cases:
             start = time.perf_counter()
             columns, overrides = spec.case(index)
@@ -223,7 +227,7 @@ class LockstepRunner:
                      time.perf_counter() - start)
             groups.setdefault((replace(sim, seed=0), id(record), id(reference)), []).append(entry)
         for (sim, _, _), group in groups.items():
-            if len(group) < self.min_plants:  # too few plants to gain: case by case
+            if len(group) < fewest:  # too few plants to gain: case by case
                 for entry in group:
                     rows[entry[0]] = case_row(spec, adapter, entry[0])
                 continue
@@ -256,11 +260,13 @@ RTHS_BATCH = 256
 #: Fewest cases worth a batch (``LockstepRunner.min_rigs``, ``min_plants``; fewer run case by case, with the
 #: same rows). Break-evens on this machine (two cores): one rig's own loop costs about 8 us a tick on one core
 #: (6 us of physics), a lockstep tick about 3 us a rig on two threads plus 40 us of numpy, so a batch gains
-#: from about 8 rigs; one compiled vRTHS run costs 4.4 us a tick (55 plant-seconds a second), a vectorised
-#: tick 0.3 us a plant plus about 100 us, so from about 25 plants.
+#: from about 8 rigs. One vRTHS run alone (``rths.simulate``, 10 s at 4096 Hz) took 1.02 s here, the compiled
+#: loop reduced to J1-J9 0.08 s for one plant and 0.44 s for nine (``simulate_many(..., output="metrics",
+#: threads=2)``, at a load average of 2 from other jobs), so a batch gains from two plants; the numpy loop
+#: (a tick about 100 us plus 0.3 us a plant) from about 25.
 ARM_MIN_BATCH = LockstepRunner.min_rigs
-RTHS_MIN_BATCH = LockstepRunner.min_plants
-
+RTHS_MIN_BATCH = 2
+RTHS_MIN_BATCH_NUMPY = 32
 
 def _without_seed(config):
     """``config`` with its noise seed set to 0, as a key (the seed does not change what validation checks)."""
