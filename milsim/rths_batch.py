@@ -308,7 +308,7 @@ def _run_compiled(kernel, r: _Runs, noise, threads: int, reduce=None) -> dict | 
         cross, head, xt_ring = np.zeros((max_lag + 1, n)), np.zeros((max(max_lag, 1), n)), np.zeros((max_lag + 1, n))
         width = min(NOISE_BLOCK, ticks) or 1
         extra_arrays = (np.zeros((8, n)), np.ascontiguousarray(reference[:ticks], dtype=float), sums, peaks, cross,
-                        head, xt_ring, np.zeros((n, width)), np.zeros((n, max_lag + width)))
+                        head, xt_ring, np.zeros((width, n)), np.zeros((max_lag + width, n)))
         mode = 2
     fixed = (np.ascontiguousarray(r.z0, dtype=float),)
     middle = (rec, *state, *(np.ascontiguousarray(a, dtype=float) for a in r.specimen), ring, np.zeros((2, n)))
@@ -316,8 +316,10 @@ def _run_compiled(kernel, r: _Runs, noise, threads: int, reduce=None) -> dict | 
     settings = (float(r.tick), int(r.lag_f), 0, bool(r.derivative), float(DEMAND_LIMIT), float(r.limit.min()),
                 float(r.capacity.min()), r.extras, mode)
     if callable(noise):
+        # drawn a run at a time into rows (n, block), read by the kernel a tick at a time (block, n)
         block = min(NOISE_BLOCK, ticks) or 1
-        buffers = (np.zeros((n, block)), np.zeros((n, block)))
+        drawn = (np.zeros((n, block)), np.zeros((n, block)))
+        buffers = (np.zeros((block, n)), np.zeros((block, n)))
     active = r.active
 
     def run_tile(lo: int, hi: int) -> None:
@@ -326,18 +328,22 @@ def _run_compiled(kernel, r: _Runs, noise, threads: int, reduce=None) -> dict | 
         pos = 0
         spans = [(0, ticks, 0, noise)] if not callable(noise) else [
             (k, min(k + block, ticks), k, buffers) for k in range(0, ticks, block)]
+        # the noise of run i at tick k: [(k - base) * k_stride + i * i_stride]
+        strides = (n, 1) if callable(noise) else (1, ticks)
         for start, end, base, (nx_, nf_) in spans:
             if callable(noise):
-                noise(lo, hi, start, end - start, nx_, nf_)
+                noise(lo, hi, start, end - start, *drawn)
+                for rows, columns in zip(drawn, buffers):
+                    kernel.transpose(rows, columns, n, lo, hi, block, end - start)
             k = start
             arrays = (*fixed, nx_, nf_, *middle, *extra_arrays)
             while k < end:
                 k, pos = kernel.run(k, ticks, n, lo, hi, kbanks, arrays, converters,
-                                    (*settings[:2], pos, *settings[3:], end, base, 1, nx_.shape[1], max_lag,
-                                     xt1_extra, start, extra_arrays[7].shape[1] if reduce is not None else 1))
+                                    (*settings[:2], pos, *settings[3:], end, base, *strides, max_lag,
+                                     xt1_extra, start, extra_arrays[7].shape[0] if reduce is not None else 1))
                 if k >= end:
                     if reduce is not None:  # J1's cross sums of the block's ticks
-                        kernel.correlate(extra_arrays[7], extra_arrays[8], cross, n, lo, hi, extra_arrays[7].shape[1],
+                        kernel.correlate(extra_arrays[7], extra_arrays[8], cross, n, lo, hi, extra_arrays[7].shape[0],
                                          end - start, max_lag)
                     break
                 z1c = rec[3, k] if reduce is None else extra_arrays[0][3]
@@ -512,6 +518,40 @@ def _reduced_criteria(red: dict, ticks: int, reference: np.ndarray, tick: float,
     return out
 
 
+class _OneBlasThread:
+    """Scipy's bundled OpenBLAS on one thread while the setup discretises its plants, then as it was.
+
+    The setup's matrix exponentials (6x6 to 8x8, three a plant) cost about 0.05 ms each on one thread; with
+    OpenBLAS's second thread woken for their solves they took 1.4-8 ms each on this 2-core machine shared with
+    other jobs (and its worker then spins on a core the loop's threads need). One thread gives the same bits
+    (the solves of these sizes split no sum; ``tests/test_rths_batch.py`` compares with ``simulate``, which
+    runs at the library's default). Without the library's thread control (another BLAS), nothing changes."""
+
+    def __enter__(self):
+        self.lib, self.before = None, None
+        try:
+            import ctypes
+
+            import scipy.linalg  # noqa: F401  (its OpenBLAS loaded)
+
+            with open("/proc/self/maps") as maps:
+                paths = {line.split()[-1] for line in maps if "scipy_openblas-" in line and ".so" in line}
+            for path in sorted(paths):
+                lib = ctypes.CDLL(path)
+                if hasattr(lib, "scipy_openblas_set_num_threads") and hasattr(lib, "scipy_openblas_get_num_threads"):
+                    self.lib, self.before = lib, int(lib.scipy_openblas_get_num_threads())
+                    lib.scipy_openblas_set_num_threads(1)
+                    break
+        except (OSError, ImportError, ValueError):
+            self.lib = None
+        return self
+
+    def __exit__(self, *exc):
+        if self.lib is not None:
+            self.lib.scipy_openblas_set_num_threads(self.before)
+        return False
+
+
 def simulate_many(controllers: Sequence, plants: Sequence, config, seeds: Sequence[int], *, ground_motion=None,
                   reference: np.ndarray | None = None, compiled: bool | None = None, threads: int = 1,
                   output: str = "traces") -> list:
@@ -567,12 +607,13 @@ def simulate_many(controllers: Sequence, plants: Sequence, config, seeds: Sequen
     # each distinct plant discretised once (a sweep runs every plant under several controllers)
     plant_blocks: dict = {}
     numerical_blocks: dict = {}
-    for p in plants:
-        if (p.transfer, p.specimen) not in plant_blocks:
-            plant_blocks[(p.transfer, p.specimen)] = exact_block(p, tick)
-        if p.specimen not in numerical_blocks:
-            numerical_blocks[p.specimen] = rths.numerical_substructure(case, p.specimen, tick,
-                                                                       discretisation=config.timing)
+    with _OneBlasThread():
+        for p in plants:
+            if (p.transfer, p.specimen) not in plant_blocks:
+                plant_blocks[(p.transfer, p.specimen)] = exact_block(p, tick)
+            if p.specimen not in numerical_blocks:
+                numerical_blocks[p.specimen] = rths.numerical_substructure(case, p.specimen, tick,
+                                                                           discretisation=config.timing)
     numerical = [numerical_blocks[p.specimen] for p in plants]
     outputs = numerical[0].outputs
     # no prefilter: r = x_t, the static gain 1 (1.0 * x_t is x_t, bit for bit)

@@ -265,8 +265,8 @@ struct Loop {
   const double* reference;
   double *sums, *peaks, *cross, *head, *xt_ring;
   long max_lag, xt1_extra;  // x_t1: the numerical substructure's extra output xt1_extra, or z1d when < 0
-  // the block of ticks block_start.. (at most block_width) whose x_m and x_t1 Correlate sums: m_block (n, width),
-  // r_block (n, L + width), its first L columns x_t1 of the L ticks before the block (zero before tick 0)
+  // the block of ticks block_start.. (at most block_width) whose x_m and x_t1 Correlate sums: m_block (width, n),
+  // r_block (L + width, n), its first L rows x_t1 of the L ticks before the block (zero before tick 0)
   double *m_block, *r_block;
   long block_start, block_width;
 };
@@ -284,35 +284,53 @@ inline void Reduce(const Loop& a, long k, const double* __restrict xt1, const do
                    const double* __restrict xt3, const double* __restrict xm) {
   const long n = a.n, lo = a.lo, hi = a.hi, lags = a.max_lag;
   const double y1 = a.reference[3 * k], y2 = a.reference[3 * k + 1], y3 = a.reference[3 * k + 2];
-  double* s = a.sums;
-  double* p = a.peaks;
+  // one pointer a row (restrict: no row overlaps another or the inputs), so that the loop vectorises
+  double* __restrict s0 = a.sums;
+  double* __restrict s1 = s0 + n;
+  double* __restrict s2 = s0 + 2 * n;
+  double* __restrict s3 = s0 + 3 * n;
+  double* __restrict s4 = s0 + 4 * n;
+  double* __restrict s5 = s0 + 5 * n;
+  double* __restrict s6 = s0 + 6 * n;
+  double* __restrict s7 = s0 + 7 * n;
+  double* __restrict s8 = s0 + 8 * n;
+  double* __restrict s9 = s0 + 9 * n;
+  double* __restrict s10 = s0 + 10 * n;
+  double* __restrict s11 = s0 + 11 * n;
+  double* __restrict p0 = a.peaks;
+  double* __restrict p1 = p0 + n;
+  double* __restrict p2 = p0 + 2 * n;
+  double* __restrict p3 = p0 + 3 * n;
+  double* __restrict p4 = p0 + 4 * n;
   for (long i = lo; i < hi; ++i) {
     const double m = xm[i], r = xt1[i];
     const double e2 = m - r, e4 = m - y1, e6 = xt2[i] - y2, e7 = xt3[i] - y3;
-    s[i] += r;
-    s[n + i] += r * r;
-    s[2 * n + i] += m;
-    s[3 * n + i] += m * m;
-    s[4 * n + i] += e2;
-    s[5 * n + i] += e2 * e2;
-    s[6 * n + i] += e4;
-    s[7 * n + i] += e4 * e4;
-    s[8 * n + i] += e6;
-    s[9 * n + i] += e6 * e6;
-    s[10 * n + i] += e7;
-    s[11 * n + i] += e7 * e7;
-    const double v[kPeaks] = {std::fabs(r), std::fabs(e2), std::fabs(e4), std::fabs(e6), std::fabs(e7)};
-    for (long q = 0; q < kPeaks; ++q) p[q * n + i] = v[q] > p[q * n + i] ? v[q] : p[q * n + i];
+    s0[i] += r;
+    s1[i] += r * r;
+    s2[i] += m;
+    s3[i] += m * m;
+    s4[i] += e2;
+    s5[i] += e2 * e2;
+    s6[i] += e4;
+    s7[i] += e4 * e4;
+    s8[i] += e6;
+    s9[i] += e6 * e6;
+    s10[i] += e7;
+    s11[i] += e7 * e7;
+    const double v0 = std::fabs(r), v1 = std::fabs(e2), v2 = std::fabs(e4), v3 = std::fabs(e6), v4 = std::fabs(e7);
+    p0[i] = v0 > p0[i] ? v0 : p0[i];
+    p1[i] = v1 > p1[i] ? v1 : p1[i];
+    p2[i] = v2 > p2[i] ? v2 : p2[i];
+    p3[i] = v3 > p3[i] ? v3 : p3[i];
+    p4[i] = v4 > p4[i] ? v4 : p4[i];
   }
   const long slots = lags + 1;
   std::memcpy(a.xt_ring + (k % slots) * n + lo, xt1 + lo, sizeof(double) * (hi - lo));
   if (k < lags) std::memcpy(a.head + k * n + lo, xm + lo, sizeof(double) * (hi - lo));
-  // J1's cross sums a block of ticks later (Correlate): x_m and x_t1 of the tick into the runs' rows
-  const long col = k - a.block_start, width = a.block_width;
-  for (long i = lo; i < hi; ++i) {
-    a.m_block[i * width + col] = xm[i];
-    a.r_block[i * (width + lags) + lags + col] = xt1[i];
-  }
+  // J1's cross sums a block of ticks later (Correlate): x_m and x_t1 of the tick, a row each
+  const long col = k - a.block_start;
+  std::memcpy(a.m_block + col * n + lo, xm + lo, sizeof(double) * (hi - lo));
+  std::memcpy(a.r_block + (lags + col) * n + lo, xt1 + lo, sizeof(double) * (hi - lo));
 }
 
 __attribute__((target_clones("avx512f", "avx2", "default")))
@@ -445,8 +463,8 @@ long RunTicks(const Loop& a, long* ring_pos, bool* flagged_out) {
 //            rec (8 + extras, ticks, n; any size under kReduce), x, f, f_act, dx, observed, peak, ke, ce, me
 //            (n each), ring (max(lag, 1), n), scratch (2, n),
 //            then under kReduce only (any size otherwise): tick planes (8, n), reference (ticks, 3), sums (12, n),
-//            peaks (5, n), cross (L + 1, n; Correlate's), head (max(L, 1), n), xt ring (L + 1, n), m_block (n, width),
-//            r_block (n, L + width))
+//            peaks (5, n), cross (L + 1, n; Correlate's), head (max(L, 1), n), xt ring (L + 1, n), m_block (width, n),
+//            r_block (L + width, n))
 //   converters: (f, z1, z1d, z1c, inner_da, inner_ad), each (on, limit, quantum)
 //   settings: (tick, lag_f, ring_pos, derivative, demand_limit, x_limit, capacity, extras, mode, k_end,
 //              noise_base, noise_k_stride, noise_i_stride, L, xt1_extra, block_start, block_width)
@@ -568,34 +586,71 @@ PyObject* Run(PyObject* self, PyObject* args) {
 }
 
 // J1's cross sums over a block of `count` ticks of the runs lo..hi-1: cross[l][i] += sum over the block's ticks k
-// of x_m[k] x_t1[k - l], l = 0..L, each run's rows contiguous (m_block (n, width), r_block (n, L + width), Loop's
-// comment); four lags at a time in four-tick vectors, the partial sums added in a fixed order (the sums do not
-// depend on the tiles or threads). Then each run's last L values of x_t1 move to the front of its row, the
-// history of the next block.
+// of x_m[k] x_t1[k - l], l = 0..L (m_block (width, n), r_block (L + width, n), Loop's comment). Eight runs at a
+// time are copied into rows of their own (one cache line of each tick's row read at once), then each run's sums
+// four lags at a time in four-tick vectors, the partial sums added in a fixed order (the sums do not depend on
+// the tiles or threads). Then the block's last L rows of x_t1 move to the front, the history of the next block.
 __attribute__((target_clones("avx512f", "avx2", "default")))
 void CorrelateRuns(const double* m_block, double* r_block, double* cross, long n, long lo, long hi, long width,
                    long count, long lags) {
+  constexpr long kGroup = 8;
   const long stride = width + lags;
   const long vec_end = count - count % 4;
-  for (long i = lo; i < hi; ++i) {
-    const double* m = m_block + i * width;
-    const double* r = r_block + i * stride + lags;  // r[k - l] for k - l >= -L
-    for (long l0 = 0; l0 <= lags; l0 += 4) {
-      const long nl = lags + 1 - l0 < 4 ? lags + 1 - l0 : 4;
-      V4 acc[4] = {V4{0, 0, 0, 0}, V4{0, 0, 0, 0}, V4{0, 0, 0, 0}, V4{0, 0, 0, 0}};
-      for (long k = 0; k < vec_end; k += 4) {
-        const V4 mk = Load(m + k);
-        for (long j = 0; j < 4; ++j)
-          if (j < nl) acc[j] = acc[j] + mk * Load(r + k - (l0 + j));
-      }
-      for (long j = 0; j < nl; ++j) {
-        double sum = (acc[j][0] + acc[j][1]) + (acc[j][2] + acc[j][3]);
-        for (long k = vec_end; k < count; ++k) sum = sum + m[k] * r[k - (l0 + j)];
-        cross[(l0 + j) * n + i] += sum;
+  std::vector<double> own_m(kGroup * width), own_r(kGroup * stride);
+  for (long i0 = lo; i0 < hi; i0 += kGroup) {
+    const long g = hi - i0 < kGroup ? hi - i0 : kGroup;
+    for (long k = 0; k < count; ++k)
+      for (long q = 0; q < g; ++q) own_m[q * width + k] = m_block[k * n + i0 + q];
+    for (long k = 0; k < lags + count; ++k)
+      for (long q = 0; q < g; ++q) own_r[q * stride + k] = r_block[k * n + i0 + q];
+    for (long q = 0; q < g; ++q) {
+      const double* m = own_m.data() + q * width;
+      const double* r = own_r.data() + q * stride + lags;  // r[k - l] for k - l >= -L
+      for (long l0 = 0; l0 <= lags; l0 += 4) {
+        const long nl = lags + 1 - l0 < 4 ? lags + 1 - l0 : 4;
+        V4 acc[4] = {V4{0, 0, 0, 0}, V4{0, 0, 0, 0}, V4{0, 0, 0, 0}, V4{0, 0, 0, 0}};
+        for (long k = 0; k < vec_end; k += 4) {
+          const V4 mk = Load(m + k);
+          for (long j = 0; j < 4; ++j)
+            if (j < nl) acc[j] = acc[j] + mk * Load(r + k - (l0 + j));
+        }
+        for (long j = 0; j < nl; ++j) {
+          double sum = (acc[j][0] + acc[j][1]) + (acc[j][2] + acc[j][3]);
+          for (long k = vec_end; k < count; ++k) sum = sum + m[k] * r[k - (l0 + j)];
+          cross[(l0 + j) * n + i0 + q] += sum;
+        }
       }
     }
-    std::memmove(r_block + i * stride, r_block + i * stride + count, sizeof(double) * lags);
   }
+  for (long j = 0; j < lags; ++j)
+    std::memmove(r_block + j * n + lo, r_block + (count + j) * n + lo, sizeof(double) * (hi - lo));
+}
+
+// transpose(src, dst, n, lo, hi, width, count): rows lo..hi-1 of src (n, width), columns 0..count-1, into
+// columns lo..hi-1 of dst (width, n), eight rows at a time (the reduced loop's noise: drawn a run at a time,
+// read a tick at a time).
+PyObject* Transpose(PyObject* self, PyObject* args) {
+  (void)self;
+  PyObject *src_obj, *dst_obj;
+  long n, lo, hi, width, count;
+  if (!PyArg_ParseTuple(args, "OOlllll", &src_obj, &dst_obj, &n, &lo, &hi, &width, &count)) return nullptr;
+  if (n < 1 || lo < 0 || hi > n || lo >= hi || width < 1 || count < 0 || count > width) {
+    PyErr_Format(PyExc_ValueError, "transpose: 0 <= lo < hi <= n and 0 <= count <= width, got n %ld, lo %ld, "
+                 "hi %ld, width %ld, count %ld", n, lo, hi, width, count);
+    return nullptr;
+  }
+  Buffers buffers;
+  double* src = buffers.Get<double>(src_obj, n * width, "src", "d");
+  double* dst = src ? buffers.Get<double>(dst_obj, width * n, "dst", "d") : nullptr;
+  if (!dst) return nullptr;
+  Py_BEGIN_ALLOW_THREADS
+  for (long i0 = lo; i0 < hi; i0 += 8) {
+    const long g = hi - i0 < 8 ? hi - i0 : 8;
+    for (long k = 0; k < count; ++k)
+      for (long q = 0; q < g; ++q) dst[k * n + i0 + q] = src[(i0 + q) * width + k];
+  }
+  Py_END_ALLOW_THREADS
+  Py_RETURN_NONE;
 }
 
 // correlate(m_block, r_block, cross, n, lo, hi, width, count, L): CorrelateRuns on C-contiguous float64 arrays.
@@ -611,8 +666,8 @@ PyObject* Correlate(PyObject* self, PyObject* args) {
     return nullptr;
   }
   Buffers buffers;
-  double* m = buffers.Get<double>(m_obj, n * width, "m_block", "d");
-  double* r = m ? buffers.Get<double>(r_obj, n * (width + lags), "r_block", "d") : nullptr;
+  double* m = buffers.Get<double>(m_obj, width * n, "m_block", "d");
+  double* r = m ? buffers.Get<double>(r_obj, (width + lags) * n, "r_block", "d") : nullptr;
   double* c = r ? buffers.Get<double>(c_obj, (lags + 1) * n, "cross", "d") : nullptr;
   if (!c) return nullptr;
   Py_BEGIN_ALLOW_THREADS
@@ -626,6 +681,8 @@ PyMethodDef kMethods[] = {
      "run(k0, ticks, n, lo, hi, banks, arrays, converters, settings) -> (k, ring_pos): the vectorised vRTHS loop "
      "of runs lo..hi-1 from tick k0 until k_end (k = k_end) or the first tick whose checks flag a run (k, that "
      "tick, done); its traces recorded, or (mode 2) reduced to what J1-J9 need."},
+    {"transpose", Transpose, METH_VARARGS,
+     "transpose(src, dst, n, lo, hi, width, count): rows lo..hi-1 of src (n, width) into columns of dst (width, n)."},
     {"correlate", Correlate, METH_VARARGS,
      "correlate(m_block, r_block, cross, n, lo, hi, width, count, L): J1's cross sums of a block of ticks of the "
      "reduced mode (mode 2) for runs lo..hi-1."},
