@@ -286,7 +286,7 @@ def _run_compiled(kernel, r: _Runs, noise, threads: int, reduce=None) -> dict | 
     operations in the same order over the runs; after a tick whose checks flag a run, the runs that fault stop
     here (:func:`_stop_runs`) and the kernel goes on from the next tick; tiles of runs on ``threads`` threads.
 
-    ``noise``: ``(noise_x, noise_f)`` as (n, ticks) arrays, or a callable ``noise(lo, hi, k, count, out_x,
+    ``noise``: ``(noise_x, noise_f)`` as (ticks, n) arrays, or a callable ``noise(lo, hi, k, count, out_x,
     out_f)`` that fills rows lo..hi-1 of (n, count) arrays with ticks k..k+count-1 (the reduced loop draws its
     noise a block at a time, in each tile's thread). ``reduce``: None (the traces, returned by name) or
     ``(reference (ticks, 3), max_lag, xt1_extra)``: the runs reduced to what J1-J9 need, returned by name."""
@@ -329,7 +329,7 @@ def _run_compiled(kernel, r: _Runs, noise, threads: int, reduce=None) -> dict | 
         spans = [(0, ticks, 0, noise)] if not callable(noise) else [
             (k, min(k + block, ticks), k, buffers) for k in range(0, ticks, block)]
         # the noise of run i at tick k: [(k - base) * k_stride + i * i_stride]
-        strides = (n, 1) if callable(noise) else (1, ticks)
+        strides = (n, 1)
         for start, end, base, (nx_, nf_) in spans:
             if callable(noise):
                 noise(lo, hi, start, end - start, *drawn)
@@ -366,8 +366,8 @@ def _run_compiled(kernel, r: _Runs, noise, threads: int, reduce=None) -> dict | 
 
 
 def _run_numpy(r: _Runs, noise_x: np.ndarray, noise_f: np.ndarray) -> dict:
-    """The loop of :func:`simulate_many` in numpy (the reference the kernel is tested against); noises (n,
-    ticks). Returns the records by name."""
+    """The loop of :func:`simulate_many` in numpy (the reference the kernel is tested against); noises (ticks,
+    n). Returns the records by name."""
     n, ticks, conv, tick = r.n, r.ticks, r.conv, r.tick
     numerical, prefilter, pi, plant = (LinearBank(b) for b in r.blocks)
     inner_da, inner_ad, derivative = r.inner_da, r.inner_ad, r.derivative
@@ -381,7 +381,6 @@ def _run_numpy(r: _Runs, noise_x: np.ndarray, noise_f: np.ndarray) -> dict:
     rec_f, rec_z1, rec_z1d, rec_z1c, rec_w, rec_z1m, rec_r, rec_F = (rec[k] for k in
                                                                       ("f", "z1", "z1d", "z1c", "w", "z1m", "r", "F"))
     extra = [rec[name] for name in r.names[6:6 + r.extras]]
-    noise_x, noise_f = noise_x.T, noise_f.T
     with np.errstate(all="ignore"):
         for k in range(ticks):
             # 1 sense (the plant's state at t_k), 2 w and z1m
@@ -656,12 +655,12 @@ def simulate_many(controllers: Sequence, plants: Sequence, config, seeds: Sequen
         red = _run_compiled(kernel, runs, noise, threads, (ref, rths.J1_MAX_LAG_TICKS, xt1_extra))
     else:
         # the noises, drawn by simulate's own function (its displacement and force streams of each run's seed)
-        noise_x, noise_f = np.zeros((n, ticks)), np.zeros((n, ticks))
+        noise_x, noise_f = np.zeros((ticks, n)), np.zeros((ticks, n))
         if config.noise:
             from milsim.rths.simulate import sensor_noises
 
             for i, c in enumerate(configs):
-                noise_x[i], noise_f[i] = sensor_noises(c, ticks)
+                noise_x[:, i], noise_f[:, i] = sensor_noises(c, ticks)
         if kernel is not None:
             rec = _run_compiled(kernel, runs, (noise_x, noise_f), threads)
         else:
