@@ -40,12 +40,12 @@ plant under several controllers) and builds no :class:`milsim.rths.ControlPlant`
 code) unless a run faults and its message is wanted.
 
 Speed (issue 13's target: 5000 plant-seconds per wall second for the sweep, setup included; ``milsim bench
---only linear-plants``, 256 perturbed plants, 10 s of El Centro, each configuration in a fresh process): see
-the README's benchmark table for the figures measured on this code. Where the time goes (one thread, CPU
-time, ``cProfile`` of the call): the reduced kernel about 0.8 s, the noise draws 0.3 s (21 million normals),
-the correlation 0.08 s, the setup about 0.2 s. On this 2-core machine shared with other jobs the setup's
-matrix exponentials (768 of 6x6 to 8x8) cost 1.4-8 ms each instead of 0.05 ms: scipy's bundled OpenBLAS
-wakes its second thread for them (``OPENBLAS_NUM_THREADS=1`` takes them back to 0.05 ms, the same bits).
+--only linear-plants``, 256 perturbed plants, 10 s of El Centro, each configuration in a fresh process): the
+sweep's path 1503 on one thread and 1600 on two (at a load average of 1 from another job, which the second
+thread shared a core with), the traced call 569 and 705, the numpy loop 196, in one run. Where one thread's
+time goes (``cProfile`` with ``time.thread_time``): the kernel's tick loop 0.7-0.9 s (about 0.2 s of it the
+reductions), the noise draws 0.3 s, J1's correlation 0.05 s, the setup 0.1-0.2 s. The setup's matrix
+exponentials (three a plant, 6x6 to 8x8) run with scipy's OpenBLAS on one thread (:class:`_OneBlasThread`).
 """
 
 from __future__ import annotations

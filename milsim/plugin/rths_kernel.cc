@@ -16,6 +16,10 @@
 // returns that tick: the caller finds which runs stop and why (the plant's own fault messages), clears
 // them, and calls again from the next tick. All arrays are the caller's (C-contiguous float64, checked
 // here), so the state carries over between calls. The loop runs without the GIL.
+//
+// Mode 2 (reduced, the sweep's path) records no trace: each tick adds what J1-J9 need to per-run sums (Reduce),
+// and J1's cross sums over lags 0..L are formed a block of ticks at a time (correlate); transpose turns the
+// runs' noise, drawn a run at a time, into rows a tick each.
 
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
