@@ -237,13 +237,6 @@ def linear_plants(controllers, *, n: int = 256, duration: float = 10.0, start: f
     return out
 
 
-def _fresh(controllers, n: int) -> list:
-    out: list = []
-    while len(out) < n:
-        out += controllers()
-    return out[:n]
-
-
 _MEMORY_SCRIPT = r"""
 import json, sys
 from milsim import experiments, sweep
