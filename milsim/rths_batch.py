@@ -41,8 +41,8 @@ code) unless a run faults and its message is wanted.
 
 Speed (issue 13's target: 5000 plant-seconds per wall second for the sweep, setup included; ``milsim bench
 --only linear-plants``, 256 perturbed plants, 10 s of El Centro, each configuration in a fresh process): the
-sweep's path 1503 on one thread and 1600 on two (at a load average of 1 from another job, which the second
-thread shared a core with), the traced call 569 and 705, the numpy loop 196, in one run. Where one thread's
+sweep's path 1662 on one thread and 2180 on two (at a load average of 0.15-0.70), the traced call 661 and
+931, the numpy loop 224, in one run. Where one thread's
 time goes (``cProfile`` with ``time.thread_time``): the kernel's tick loop 0.7-0.9 s (about 0.2 s of it the
 reductions), the noise draws 0.3 s, J1's correlation 0.05 s, the setup 0.1-0.2 s. The setup's matrix
 exponentials (three a plant, 6x6 to 8x8) run with scipy's OpenBLAS on one thread (:class:`_OneBlasThread`).
