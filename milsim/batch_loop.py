@@ -43,10 +43,16 @@ compensators that are not linear time-invariant or that need the measured displa
 converters, displacement noise, other monitors (e.g. a delay estimate by Darby's or Ahmadizadeh's
 estimator), and rigs not driven by the valve plugin. Poses are not stored.
 
-Cost: a tick is about thirty numpy operations over the rigs besides ``Batch.step``. Measured on this
-machine (``milsim bench --only batch``, 11 s chirps, two threads, other processes on the cores): the loop
-runs at 0.87 of the throughput of bare ``Batch.step`` replaying the same demands on the same settled rigs
-with 64 rigs, 0.81 with 256.
+Cost: the tick's vector work (the list above, about 45 numpy ufunc calls over the rigs) runs in the
+compiled kernel :mod:`milsim.plugin._lockstep` (``milsim/plugin/lockstep_kernel.cc``) where it is built, one
+call before and one after ``Batch.step``, on the same arrays; the numpy path (``compiled=False``) is kept as
+its reference, and the two give the same bits (``tests/test_batch_loop.py``). The per-rig checks and the
+monitors' verdicts stay in Python. Measured on this machine with the chirp benchmark of ``milsim bench
+--only batch`` (:func:`milsim.batch_bench.chirp_lockstep`, 10 s chirps, the arm tests' monitors, two
+threads, load average about 1-2 with the benchmark's own threads): the loop runs at 0.90 of the throughput
+of bare ``Batch.step`` replaying the same demands on the same settled rigs with 64 rigs, 0.92 with 256. At
+64 rigs on one thread the loop costs about 20 us a tick besides ``Batch.step`` compiled, 130-170 us in numpy
+(the rigs' interlocks only / the arm tests' monitors, both paths in one process).
 """
 
 from __future__ import annotations
@@ -322,6 +328,8 @@ class _Delays:
                 "num": np.zeros(n), "den": np.zeros(n), "c1": np.zeros(n), "c2": np.zeros(n), "m1": np.zeros(n),
                 "above": np.zeros(n, dtype=np.int64), "warned": np.zeros(n, dtype=bool),
                 "hot": np.zeros(n, dtype=bool), "candidates": np.zeros(n, dtype=bool),
+                # the compiled tick's (milsim.plugin._lockstep): its kind, and the judge's counts in place
+                "kind_code": 0 if kind == "TrackingIndicator" else 1, "next_above": np.zeros(n, dtype=np.int64),
             }
             self.slots.append(slot)
             for m in ms:
@@ -498,8 +506,64 @@ def _sensor_address(rig: Rig, name: str) -> int:
     return int(rig.model.sensor_adr[sid])
 
 
+def _kernel(required: bool = False):
+    """The compiled tick (:mod:`milsim.plugin._lockstep`), None if it is not built (``required``: raise then)."""
+    try:
+        from milsim.plugin import _lockstep
+    except ImportError as exc:
+        if required:
+            raise ValueError(f"compiled=True needs milsim.plugin._lockstep, not built here ({exc}); reinstall milsim "
+                             "(pip install -e .)") from exc
+        return None
+    return _lockstep
+
+
+def _compiled_spec(**arrays) -> dict:
+    """The loop's arrays as :func:`milsim.plugin._lockstep.make` takes them (the same arrays, not copies, where
+    the kernel writes or the Python checks read; constants converted to the kernel's types)."""
+    numerical, compensator = arrays.pop("numerical"), arrays.pop("compensator")
+    for name, bank in (("numerical", numerical), ("compensator", compensator)):
+        if bank._current != 0:  # pragma: no cover - a fresh bank
+            raise ValueError("the compiled tick steps a bank in its first buffer")
+        arrays[name] = (bank._coeffs, bank._buffers[0], bank._buffers[1], np.array(bank._columns, dtype=np.int64),
+                        bank.nx, bank.nu, bank.ny)
+    for name in ("f_ring", "z1d_ring", "z1c_ring"):
+        ring = arrays[name]
+        arrays[name] = None if ring is None else (ring.rows, np.asarray(ring.delays, dtype=np.int64))
+    interlocks = arrays["interlocks"]
+    if interlocks is not None:
+        lock = {"y": interlocks.y, "d": interlocks.d, "x_low": interlocks.x_low, "dx_low": interlocks.dx_low}
+        if interlocks.ad is not None:
+            lock.update(mode=0, ad=np.ascontiguousarray(interlocks.ad, dtype=float),
+                        bd=np.ascontiguousarray(interlocks.bd, dtype=float), new=interlocks._new)
+        elif interlocks.stages:
+            lock.update(mode=1, alphas=np.array(interlocks.alphas, dtype=float))
+        else:
+            lock.update(mode=2)
+        arrays["interlocks"] = lock
+    drive = arrays["drive"]
+    if drive is not None:
+        arrays["drive"] = {"level": np.asarray(drive.level, dtype=float), "run": drive.run,
+                           "u_raw": arrays.pop("u_raw"), "low": drive.low, "warn_low": drive.warn_low}
+    arrays.pop("u_raw", None)
+    tracking = arrays["tracking"]
+    if tracking is not None:
+        slots = []
+        for slot in tracking.slots:
+            s = dict(slot)
+            for key in ("forget", "nw", "tick", "abort", "warn"):
+                s[key] = np.asarray(slot[key], dtype=float)
+            for key in ("settle_of", "persist"):
+                s[key] = np.asarray(slot[key], dtype=np.int64)
+            slots.append(s)
+        arrays["tracking"] = slots
+    arrays["sense_obs"] = [(rows, col) for rows, _, col in arrays["sense_obs"]]
+    arrays["advance_obs"] = [(rows, col) for rows, _, col in arrays["advance_obs"]]
+    return arrays
+
+
 def run_lockstep(cases: Sequence[LockstepCase], *, nthread: int = 0, record: Sequence[str] | None = None,
-                 progress=None, settled: dict | None = None) -> list[LoopResult]:
+                 progress=None, settled: dict | None = None, compiled: bool | None = None) -> list[LoopResult]:
     """Run every case on one persistent batch, in lockstep; one :class:`milsim.loop.LoopResult` per case,
     equal to ``run_loop`` of that case alone (module docstring).
 
@@ -517,6 +581,10 @@ def run_lockstep(cases: Sequence[LockstepCase], *, nthread: int = 0, record: Seq
     settled : dict, optional
         Settled states by rig (filled here): a rig already in it is not settled again (a sweep keeps one
         across its chunks).
+    compiled : bool, optional
+        The tick's vector work in the compiled kernel :mod:`milsim.plugin._lockstep` (True;
+        ``milsim/plugin/lockstep_kernel.cc``) or in numpy (False); None: compiled where it is built. Both give
+        the same results bit for bit (``tests/test_batch_loop.py``).
 
     Returns
     -------
@@ -527,12 +595,13 @@ def run_lockstep(cases: Sequence[LockstepCase], *, nthread: int = 0, record: Seq
     Raises
     ------
     ValueError
-        For options a lockstep run does not vectorise (:func:`lockstep_refusal`), mismatched ticks, or a
-        block of the wrong shape.
+        For options a lockstep run does not vectorise (:func:`lockstep_refusal`), mismatched ticks, a
+        block of the wrong shape, or ``compiled=True`` without the kernel built.
     RigError
         If a rig diverges while settling.
     """
     cases = list(cases)
+    kernel = _kernel() if compiled is None else (_kernel(required=True) if compiled else None)
     if not cases:
         return []
     n = len(cases)
@@ -658,68 +727,90 @@ def run_lockstep(cases: Sequence[LockstepCase], *, nthread: int = 0, record: Seq
     stops_at = {int(t): np.flatnonzero(ticks_of == t) for t in np.unique(ticks_of)}
 
     np.subtract(xr, x0, out=rec_z1[0])
+    if kernel is not None:
+        handle = kernel.make(_compiled_spec(
+            n=n, total=total, calib=calib, th=th, fr=fr, xr=xr, x0=x0, n_rows=n_rows, z0_rows=z0_rows,
+            rec_f=rec_f, rec_z1=rec_z1, rec_z1d=rec_z1d, rec_z1c=rec_z1c, ctrl=ctrl_col, demand=demand,
+            active=active, es=es_col, act0=act0, warned=warned, limit_low=limit_low, demand_limit=DEMAND_LIMIT,
+            numerical=numerical, compensator=compensator, f_ring=f_ring, z1d_ring=z1d_ring, z1c_ring=z1c_ring,
+            sense_obs=sense_obs, advance_obs=advance_obs, interlocks=interlocks, drive=drive, u_raw=u_raw_col,
+            tracking=tracking))
+        pre, post = kernel.pre, kernel.post
     start = time.perf_counter()
     with np.errstate(all="ignore"):  # a stopped rig's frozen values may be NaN; they touch no other rig
         for k in range(total):
-            # 1 sense: f = f_raw - p(theta) by Horner's rule, as the rig's tick code; z1 was computed after the
-            # last tick's physics
-            f = rec_f[k]
-            if degree > 1:
-                np.multiply(calib[0], th, out=horner)
-                horner += calib[1]
-                for c in calib[2:]:
-                    horner *= th
-                    horner += c
-                np.subtract(fr, horner, out=f)
+            if kernel is not None:
+                # the tick's vector work in two calls (milsim/plugin/lockstep_kernel.cc): the numpy path's
+                # operations below, on the same arrays
+                bits = pre(handle, k)
+                delay_watch = bool(bits & 1)
+                if delay_watch:
+                    for j, slot in enumerate(tracking.slots):
+                        slot["pending"] = bool(bits >> (j + 1) & 1)
+                step(ids, substeps, _STAGE_VEL)
+                flags = post(handle, k)
+                z1c, x = rec_z1c[k], rec_z1[k + 1]
+                flagged, watch, drive_watch = bool(flags & 1), bool(flags & 2), bool(flags & 4)
             else:
-                np.subtract(fr, calib[0], out=f)
-            for trace_rows, stage, col in sense_obs:
-                np.copyto(trace_rows[k], col)
-            # 2 w = f + n (delayed), 3 the numerical substructure
-            v_z0, v_w = numerical.inputs
-            np.copyto(v_z0, z0_rows[k])
-            if f_ring is None:
-                np.add(f, n_rows[k], out=v_w)
-            else:
-                np.add(f, n_rows[k], out=scratch)
-                f_ring.push(k, scratch, v_w)
-            z1d = rec_z1d[k]
-            np.copyto(z1d, numerical.step()[0])
-            # 4 the compensator
-            (c_in,) = compensator.inputs
-            if z1d_ring is None:
-                np.copyto(c_in, z1d)
-            else:
-                z1d_ring.push(k, z1d, c_in)
-            z1c = rec_z1c[k]
-            np.copyto(z1c, compensator.step()[0])
-            if stopped is not None:
-                z1c[stopped] = 0.0
-            # 5 actuate, 6 advance
-            if z1c_ring is None:
-                np.copyto(ctrl_col, z1c)
-            else:
-                z1c_ring.push(k, z1c, demand)
-                np.copyto(ctrl_col, demand)
-            # the tracking monitors' sums on this tick's z1d and z1 (sensed at the tick; read before the row of
-            # z1 is written below, which an unrecorded z1 shares)
-            delay_watch = tracking is not None and tracking.step(k, z1d, rec_z1[k])
-            step(ids, substeps, _STAGE_VEL)
-            for trace_rows, stage, col in advance_obs:
-                np.copyto(trace_rows[k], col)
-            # the checks (the loop's order), first as reductions over every rig
-            x = rec_z1[k + 1]
-            np.subtract(xr, x0, out=x)
-            if stopped is not None:
-                x[stopped] = 0.0
-            nan_check = act0.sum()
-            z1c_max, z1c_min = z1c.max(), z1c.min()
-            watch = interlocks is not None and interlocks.step(z1c, z1c_max, z1c_min)
-            # NaN compares false: a NaN demand or displacement flags the tick
-            flagged = (not (z1c_max < DEMAND_LIMIT and z1c_min > -DEMAND_LIMIT) or es_col.any()
-                       or nan_check != nan_check or not (x.max() <= limit_low and x.min() >= -limit_low)
-                       or warned.any())
-            drive_watch = drive is not None and drive.step(u_raw_col)
+                # 1 sense: f = f_raw - p(theta) by Horner's rule, as the rig's tick code; z1 was computed after the
+                # last tick's physics
+                f = rec_f[k]
+                if degree > 1:
+                    np.multiply(calib[0], th, out=horner)
+                    horner += calib[1]
+                    for c in calib[2:]:
+                        horner *= th
+                        horner += c
+                    np.subtract(fr, horner, out=f)
+                else:
+                    np.subtract(fr, calib[0], out=f)
+                for trace_rows, stage, col in sense_obs:
+                    np.copyto(trace_rows[k], col)
+                # 2 w = f + n (delayed), 3 the numerical substructure
+                v_z0, v_w = numerical.inputs
+                np.copyto(v_z0, z0_rows[k])
+                if f_ring is None:
+                    np.add(f, n_rows[k], out=v_w)
+                else:
+                    np.add(f, n_rows[k], out=scratch)
+                    f_ring.push(k, scratch, v_w)
+                z1d = rec_z1d[k]
+                np.copyto(z1d, numerical.step()[0])
+                # 4 the compensator
+                (c_in,) = compensator.inputs
+                if z1d_ring is None:
+                    np.copyto(c_in, z1d)
+                else:
+                    z1d_ring.push(k, z1d, c_in)
+                z1c = rec_z1c[k]
+                np.copyto(z1c, compensator.step()[0])
+                if stopped is not None:
+                    z1c[stopped] = 0.0
+                # 5 actuate, 6 advance
+                if z1c_ring is None:
+                    np.copyto(ctrl_col, z1c)
+                else:
+                    z1c_ring.push(k, z1c, demand)
+                    np.copyto(ctrl_col, demand)
+                # the tracking monitors' sums on this tick's z1d and z1 (sensed at the tick; read before the row of
+                # z1 is written below, which an unrecorded z1 shares)
+                delay_watch = tracking is not None and tracking.step(k, z1d, rec_z1[k])
+                step(ids, substeps, _STAGE_VEL)
+                for trace_rows, stage, col in advance_obs:
+                    np.copyto(trace_rows[k], col)
+                # the checks (the loop's order), first as reductions over every rig
+                x = rec_z1[k + 1]
+                np.subtract(xr, x0, out=x)
+                if stopped is not None:
+                    x[stopped] = 0.0
+                nan_check = act0.sum()
+                z1c_max, z1c_min = z1c.max(), z1c.min()
+                watch = interlocks is not None and interlocks.step(z1c, z1c_max, z1c_min)
+                # NaN compares false: a NaN demand or displacement flags the tick
+                flagged = (not (z1c_max < DEMAND_LIMIT and z1c_min > -DEMAND_LIMIT) or es_col.any()
+                           or nan_check != nan_check or not (x.max() <= limit_low and x.min() >= -limit_low)
+                           or warned.any())
+                drive_watch = drive is not None and drive.step(u_raw_col)
             done = stops_at.get(k + 1)
             if flagged or watch or drive_watch or delay_watch or done is not None:
                 newly = _stop_rigs(k, z1c, x, limit, es_col, act0, warned, active, reasons, rigs, which, batch,
@@ -743,7 +834,7 @@ def run_lockstep(cases: Sequence[LockstepCase], *, nthread: int = 0, record: Seq
                         break
                     ids = np.flatnonzero(active).astype(np.int32)
                     stopped = np.flatnonzero(~active)
-            if tracking is not None:
+            if tracking is not None and kernel is None:  # the kernel settles at its next tick
                 tracking.settle()
             if progress is not None and k % 1000 == 0:
                 progress(k, total)

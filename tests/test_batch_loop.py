@@ -306,3 +306,63 @@ def test_monitors_it_cannot_vectorise_are_refused(characterised_arm):
     other = dataclasses.replace(case, monitors=lambda rig: {"f": DelayEstimate(0.1, rig.tick)})
     with pytest.raises(ValueError, match="monitors of z1c, f are not vectorised"):
         run_lockstep([other])
+
+
+def _assert_same_bits(got, want, label: str) -> None:
+    """Two LoopResults equal bit for bit (the wall time apart): every signal's bytes, so -0.0 and NaN too."""
+    assert (got.ticks, got.completed, got.reason, got.counters) == (want.ticks, want.completed, want.reason,
+                                                                    want.counters), label
+    assert set(got.signals) == set(want.signals), label
+    for key, values in want.signals.items():
+        assert got.signals[key].dtype == values.dtype and got.signals[key].tobytes() == values.tobytes(), \
+            f"{label}: {key}"
+    assert got.t.tobytes() == want.t.tobytes(), label
+
+
+def _cascade_capacity(rig):
+    """A capacity on z1c through a cascade of two real lags (the interlock's other form than the rig's A(s)),
+    tight enough that the inverse model trips it."""
+    from milsim.monitors import ActuatorCapacity
+
+    return {"z1c": ActuatorCapacity(0.03, 0.1, rig.tick, lag=(0.02, 0.05))}
+
+
+def _raw_capacity(rig):
+    """A capacity on z1c on the demand's raw difference (no lag: the interlock's third form)."""
+    from milsim.monitors import ActuatorCapacity
+
+    return {"z1c": ActuatorCapacity(0.03, 5.0, rig.tick)}
+
+
+def test_the_compiled_tick_gives_the_numpy_paths_bits(lockstep_cases, characterised_arm):
+    """milsim.plugin._lockstep (the tick's vector work in C, milsim/plugin/lockstep_kernel.cc) against the
+    numpy path it replaces (compiled=False), on this file's cases: the seven rigs (delays, different lengths,
+    an abort), the arm tests' monitors (each tripped) and the capacity interlock in its three forms (A(s)'s
+    phase variables, a cascade of lags, the raw difference). The other tests here check the compiled path
+    against run_loop; the cascade and raw forms are checked against run_loop here too."""
+    cases, names, results = lockstep_cases  # the fixture's run: compiled where built
+    numpy_results = run_lockstep(cases, nthread=2, compiled=False)
+    for name, got, want in zip(names, run_lockstep(cases, nthread=2, compiled=True), numpy_results):
+        _assert_same_bits(got, want, name)
+    for name, got, want in zip(names, results, numpy_results):
+        _assert_same_bits(got, want, name)
+    nominal = characterised_arm.calibrated_config
+    made = [_case(nominal, "inverse", 7), _case(nominal, "none", 1), _case(nominal, "extrapolation-2", 10),
+            _case(nominal.with_(plugin={"ps": 0.5 * 3.8e6}), "none", 5, duration=1.0),
+            _case(nominal, "hinf-rig", 9, loop=LoopConfig(delays={"z1d": 3, "f": 1}))]
+    reasons = set()
+    for factory in (_strict_monitors, _permissive_capacity, _cascade_capacity, _raw_capacity):
+        batch = [dataclasses.replace(c, monitors=factory) for c, _ in made]
+        compiled = run_lockstep(batch, nthread=2, compiled=True)
+        for (case, name), got, want in zip(made, compiled, run_lockstep(batch, nthread=2, compiled=False)):
+            _assert_same_bits(got, want, f"{factory.__name__} {name}")
+            reasons.add(None if got.reason is None else got.reason.split(":")[0])
+        if factory in (_cascade_capacity, _raw_capacity):
+            for (case, name), got in zip(made, compiled):
+                rig = Rig(case.rig)
+                ref = run_loop(rig, case.numerical.stepper(), compensators.get(name).stepper(TICK), case.z0,
+                               case.n, case.loop, monitors=factory(rig))
+                assert (got.ticks, got.reason) == (ref.ticks, ref.reason), f"{factory.__name__} {name}"
+                for key, values in ref.signals.items():
+                    assert np.array_equal(got.signals[key], values), f"{factory.__name__} {name}: {key}"
+    assert {None, "valve drive", "actuator capacity"} <= reasons

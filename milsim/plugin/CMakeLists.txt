@@ -32,3 +32,11 @@ target_compile_options(milsim_rths PRIVATE -Wall -Wextra -Wno-psabi -Werror=retu
                        -fno-fast-math)
 set_target_properties(milsim_rths PROPERTIES OUTPUT_NAME _rths CXX_VISIBILITY_PRESET hidden)
 install(TARGETS milsim_rths LIBRARY DESTINATION milsim/plugin)
+
+# milsim.plugin._lockstep (lockstep_kernel.cc): the per-tick vector work of milsim/batch_loop.py's run_lockstep
+# in two calls a tick (numpy's operations in numpy's order: no fused multiply-add, no fast-math).
+Python_add_library(milsim_lockstep MODULE lockstep_kernel.cc WITH_SOABI)
+target_compile_options(milsim_lockstep PRIVATE -Wall -Wextra -Wno-psabi -Werror=return-type -O3 -ffp-contract=off
+                       -fno-fast-math)
+set_target_properties(milsim_lockstep PROPERTIES OUTPUT_NAME _lockstep CXX_VISIBILITY_PRESET hidden)
+install(TARGETS milsim_lockstep LIBRARY DESTINATION milsim/plugin)
