@@ -90,6 +90,10 @@ def bench_rig(repeats: int = 3) -> dict:
             "us_per_mj_step": 1e6 * bare / (ticks * rig.substeps)}
 
 
+#: Interleaved pairs (recorded, not recorded) the chirp's recording figure takes the best of, at least.
+RECORDING_REPEATS = 10
+
+
 def bench_chirp(compensator: str = "hinf-rig", repeats: int = 3) -> dict:
     """The 30 s chirp with rig noise: the loop against bare physics, and what the recording adds.
 
@@ -98,7 +102,8 @@ def bench_chirp(compensator: str = "hinf-rig", repeats: int = 3) -> dict:
     run (``chirp.run``: the rig's cached characterisation, the run, its delay margin, its table and summary)
     with a real :class:`milsim.recording.Recording` (its file, its layout, the traces streamed while the loop
     runs, closed and flushed) against the same run with the
-    :class:`milsim.sweep.cases.NullRecording` a sweep's case runs with, interleaved, best of ``repeats`` each:
+    :class:`milsim.sweep.cases.NullRecording` a sweep's case runs with, interleaved, best of ``repeats`` (at
+    least :data:`RECORDING_REPEATS`) each:
     ``recording_wall_s`` their difference in wall time, ``recording_over_loop`` that over the loop's wall
     time (target < 0.10), ``recording_cpu_s`` the difference in the process's CPU time (every thread:
     Rerun's file writer encodes on a thread of its own, so overlapping it with the loop moves its work to the
@@ -144,7 +149,9 @@ def bench_chirp(compensator: str = "hinf-rig", repeats: int = 3) -> dict:
 
         experiment(True), experiment(False)  # warm: the first recording of a process opens Rerun's machinery
         timings = {True: [], False: []}
-        for _ in range(repeats):
+        # the recording's figure is a difference of two runs of half a second, each varying by tens of ms on
+        # a shared machine: the best of at least RECORDING_REPEATS pairs
+        for _ in range(max(repeats, RECORDING_REPEATS)):
             for recorded in (False, True):
                 timings[recorded].append(experiment(recorded))
     (null_wall, null_cpu, null_main), (real_wall, real_cpu, real_main) = (
@@ -156,6 +163,7 @@ def bench_chirp(compensator: str = "hinf-rig", repeats: int = 3) -> dict:
             "loop_wall_s": loop_wall, "reference_and_metrics_wall_s": run_wall - loop_wall,
             "experiment_wall_s": null_wall, "experiment_recorded_wall_s": real_wall,
             "recording_wall_s": record_wall, "recording_cpu_s": record_cpu,
+            "recording_repeats": max(repeats, RECORDING_REPEATS),
             "recording_main_thread_cpu_s": record_main, "bare_mj_step_s": bare,
             "share_physics": bare / total, "share_loop_python": (total - bare - record_wall) / total,
             "share_recording": record_wall / total, "recording_over_loop": record_wall / loop_wall,
