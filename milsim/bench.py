@@ -94,6 +94,42 @@ def bench_rig(repeats: int = 3) -> dict:
 RECORDING_REPEATS = 10
 
 
+def _timed_recording_class():
+    """A :class:`milsim.recording.Recording` that adds up the wall time the caller spends inside its methods
+    (``busy_s``: opening, every send, the layout, closing and waiting for the file's flush), the part of a
+    recording's cost that is measured directly rather than as the difference of two runs."""
+    import functools as _functools
+
+    from milsim.recording import Recording
+
+    def timed(method):
+        @_functools.wraps(method)
+        def wrapper(self, *args, **kwargs):
+            if getattr(self, "_in_call", False):  # a method calling another: counted once, outermost
+                return method(self, *args, **kwargs)
+            self._in_call = True
+            start = time.perf_counter()
+            try:
+                return method(self, *args, **kwargs)
+            finally:
+                self.busy_s = getattr(self, "busy_s", 0.0) + time.perf_counter() - start
+                self._in_call = False
+        return wrapper
+
+    names = [n for n, v in vars(Recording).items() if callable(v) and not n.startswith("_")] + ["__init__"]
+    return type("TimedRecording", (Recording,), {n: timed(getattr(Recording, n)) for n in names})
+
+
+def _TimedRecording(*args, **kwargs):
+    global _TIMED
+    if _TIMED is None:
+        _TIMED = _timed_recording_class()
+    return _TIMED(*args, **kwargs)
+
+
+_TIMED = None
+
+
 def bench_chirp(compensator: str = "hinf-rig", repeats: int = 3) -> dict:
     """The 30 s chirp with rig noise: the loop against bare physics, and what the recording adds.
 
@@ -101,7 +137,9 @@ def bench_chirp(compensator: str = "hinf-rig", repeats: int = 3) -> dict:
     best of ``repeats``). The recording's are what a user of ``milsim run chirp`` pays: the experiment's whole
     run (``chirp.run``: the rig's cached characterisation, the run, its delay margin, its table and summary)
     with a real :class:`milsim.recording.Recording` (its file, its layout, the traces streamed while the loop
-    runs, closed and flushed) against the same run with the
+    runs, closed and flushed; ``recording_busy_s`` the time spent inside its calls, its open and close
+    included, ``recording_busy_over_loop`` that over the loop's time, both within one run and so stable on a
+    machine whose speed drifts) against the same run with the
     :class:`milsim.sweep.cases.NullRecording` a sweep's case runs with, interleaved, best of ``repeats`` (at
     least :data:`RECORDING_REPEATS`) each:
     ``recording_wall_s`` their difference in wall time, ``recording_over_loop`` that over the loop's wall
@@ -136,15 +174,20 @@ def bench_chirp(compensator: str = "hinf-rig", repeats: int = 3) -> dict:
         characterise(base, cache_dir=out / "characterisation")  # the experiment's cache, as a second run finds it
         rrd = out / "chirp" / "chirp.rrd"
 
+        busy: list[float] = []
+
         def experiment(recorded: bool) -> tuple[float, float, float]:
             wall, cpu, main = time.perf_counter(), time.process_time(), time.thread_time()
             if recorded:
-                recording = Recording(rrd, application_id=application_id("chirp"), blueprint=chirp.blueprint(config))
+                recording = _TimedRecording(rrd, application_id=application_id("chirp"),
+                                            blueprint=chirp.blueprint(config))
             else:
                 recording = NullRecording(rrd)
             with contextlib.redirect_stdout(sys.stderr):  # the monitors' warnings stay off the JSON
                 chirp.run(config, recording)
             recording.close()
+            if recorded:
+                busy.append(recording.busy_s)
             return time.perf_counter() - wall, time.process_time() - cpu, time.thread_time() - main
 
         experiment(True), experiment(False)  # warm: the first recording of a process opens Rerun's machinery
@@ -164,6 +207,7 @@ def bench_chirp(compensator: str = "hinf-rig", repeats: int = 3) -> dict:
             "experiment_wall_s": null_wall, "experiment_recorded_wall_s": real_wall,
             "recording_wall_s": record_wall, "recording_cpu_s": record_cpu,
             "recording_repeats": max(repeats, RECORDING_REPEATS),
+            "recording_busy_s": min(busy), "recording_busy_over_loop": min(busy) / loop_wall,
             "recording_main_thread_cpu_s": record_main, "bare_mj_step_s": bare,
             "share_physics": bare / total, "share_loop_python": (total - bare - record_wall) / total,
             "share_recording": record_wall / total, "recording_over_loop": record_wall / loop_wall,
