@@ -53,6 +53,11 @@ threads, load average about 1-2 with the benchmark's own threads): the loop runs
 of bare ``Batch.step`` replaying the same demands on the same settled rigs with 64 rigs, 0.92 with 256. At
 64 rigs on one thread the loop costs about 20 us a tick besides ``Batch.step`` compiled, 130-170 us in numpy
 (the rigs' interlocks only / the arm tests' monitors, both paths in one process).
+
+Length: over 600 lines, because the lockstep loop is here twice, the compiled tick's arguments
+(:func:`_compiled_spec`) beside the numpy path it must equal bit for bit (the reference, as
+:mod:`milsim.rths_batch` keeps its numpy loop), and with them the vectorised forms of every monitor the arm
+tests run (capacity, valve drive, tracking), each beside the state the kernel steps in place.
 """
 
 from __future__ import annotations

@@ -46,6 +46,10 @@ sweep's path 1662 on one thread and 2180 on two (at a load average of 0.15-0.70)
 time goes (``cProfile`` with ``time.thread_time``): the kernel's tick loop 0.7-0.9 s (about 0.2 s of it the
 reductions), the noise draws 0.3 s, J1's correlation 0.05 s, the setup 0.1-0.2 s. The setup's matrix
 exponentials (three a plant, 6x6 to 8x8) run with scipy's OpenBLAS on one thread (:class:`_OneBlasThread`).
+
+Length: over 600 lines, because the numpy loop (the reference) and the compiled kernel's set-up are kept
+side by side, with the reduced mode's sums (J1-J9 without traces) that the sweep's path uses beside the
+criteria they must equal.
 """
 
 from __future__ import annotations

@@ -3,6 +3,7 @@ with milsim's tuner for the virtual rig (its identified A(s), measured Meq and 1
 low-pass filtered inverse and no compensator on the chirp MiL test, with zero valve saturation; and the
 committed design is what the tuner produces."""
 
+import dataclasses
 import json
 
 import numpy as np
@@ -41,6 +42,17 @@ def test_rig_design_beats_lowpass_inverse_and_none_without_saturation(chirp_runs
 def test_committed_design_is_what_the_tuner_produces(rig_and_char):
     _, char = rig_and_char
     committed = json.loads(DESIGN_PATH.read_text())
+    # the rig's own measurements are the committed ones (within the fits' tolerance, below) ...
+    np.testing.assert_allclose(committed["rig"]["identified_A"]["den"], char.identified_A["den"], rtol=1e-6)
+    assert committed["rig"]["equivalent_mass_kg"] == pytest.approx(char.equivalent_mass, rel=1e-6)
+    # ... and the tuner, from exactly those, gives the committed design: the same gamma to 1e-6 and the same
+    # compensator to the square root of that. At an optimum gamma is flat to first order in the coefficients,
+    # so gamma to 1e-6 fixes them only to about sqrt(1e-6) = 1e-3: on another CPU (measured here, an AMD EPYC
+    # against the machine that committed the design) the same inputs give the same gamma to 1e-6 and
+    # coefficients that differ by 3e-5, BFGS having taken other last digits along the optimum's flat
+    # directions. A design from other measurements differs by far more (the thesis's A(s) is 11 % off the fit).
+    char = dataclasses.replace(char, identified_A=committed["rig"]["identified_A"],
+                               equivalent_mass=committed["rig"]["equivalent_mass_kg"])
     result = design_rig(RigDesign(**{k: committed["rig_design"][k] for k in ("n2", "starts", "seed")}),
                         out=None, characterisation=char)
     assert result.certificate.certified
@@ -51,10 +63,8 @@ def test_committed_design_is_what_the_tuner_produces(rig_and_char):
     # (5.15) differs from the fit (11 % in a3), so a design from other measurements still fails.
     # deterministic for the seed: the same gamma and compensator as the committed file
     assert result.gamma == pytest.approx(committed["gamma"], rel=1e-6)
-    np.testing.assert_allclose(np.ravel(result.blocks["C"].num[0][0]), committed["num"], rtol=1e-6)
-    # and the weights were built from the rig's own measurements, not the thesis's typed values
-    np.testing.assert_allclose(committed["rig"]["identified_A"]["den"], char.identified_A["den"], rtol=1e-6)
-    assert committed["rig"]["equivalent_mass_kg"] == pytest.approx(char.equivalent_mass, rel=1e-6)
+    np.testing.assert_allclose(np.ravel(result.blocks["C"].num[0][0]), committed["num"], rtol=1e-3)
+    np.testing.assert_allclose(np.ravel(result.blocks["C"].den[0][0]), committed["den"], rtol=1e-3)
 
 
 def test_noise_line_weight():
