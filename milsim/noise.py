@@ -28,7 +28,8 @@ def stream_rng(seed: int, stream: str) -> np.random.Generator:
     """The generator of one random input (:data:`STREAMS`) of seed ``seed``."""
     if stream not in STREAMS:
         raise ValueError(f"random stream must be one of {', '.join(STREAMS)}, got {stream!r}")
-    return np.random.default_rng(np.random.SeedSequence(int(seed)).spawn(len(STREAMS))[STREAMS.index(stream)])
+    # the child SeedSequence(seed).spawn(len(STREAMS))[i] is SeedSequence(seed, spawn_key=(i,)): built alone
+    return np.random.default_rng(np.random.SeedSequence(int(seed), spawn_key=(STREAMS.index(stream),)))
 
 
 @dataclass(frozen=True)

@@ -131,9 +131,10 @@ def _kernel(required: bool = False):
 #: What :func:`simulate_many` returns: every run's traces (:class:`milsim.rths.RTHSResult`), or only its
 #: criteria (:class:`RunMetrics`; the compiled loop reduces each run as it goes, no trace is kept).
 OUTPUTS = ("traces", "metrics")
-#: Ticks of sensor noise the reduced loop draws at a time for each run (its generators' streams continue from
-#: block to block, so the noise is the same as drawn at once): two blocks of 2048 ticks for 256 runs are 8 MB.
-NOISE_BLOCK = 2048
+#: Ticks of the reduced loop's blocks: J1's cross sums are formed a block of ticks at a time from the block's
+#: x_m and x_t1 (two rows a tick), 2 x 512 ticks of 256 runs being 2 MB, within this machine's second-level
+#: caches (1 MB a core).
+J1_BLOCK = 512
 
 
 @dataclass(frozen=True)
@@ -290,10 +291,10 @@ def _run_compiled(kernel, r: _Runs, noise, threads: int, reduce=None) -> dict | 
     operations in the same order over the runs; after a tick whose checks flag a run, the runs that fault stop
     here (:func:`_stop_runs`) and the kernel goes on from the next tick; tiles of runs on ``threads`` threads.
 
-    ``noise``: ``(noise_x, noise_f)`` as (ticks, n) arrays, or a callable ``noise(lo, hi, k, count, out_x,
-    out_f)`` that fills rows lo..hi-1 of (n, count) arrays with ticks k..k+count-1 (the reduced loop draws its
-    noise a block at a time, in each tile's thread). ``reduce``: None (the traces, returned by name) or
-    ``(reference (ticks, 3), max_lag, xt1_extra)``: the runs reduced to what J1-J9 need, returned by name."""
+    ``noise``: ``(noise_x, noise_f)`` as (ticks, n) arrays, or (reduced only) :class:`_Draws`, each run's
+    noise generators, from which the kernel draws a tick at a time in its tile's thread. ``reduce``: None (the
+    traces, returned by name) or ``(reference (ticks, 3), max_lag, xt1_extra)``: the runs reduced to what
+    J1-J9 need, returned by name."""
     n, ticks = r.n, r.ticks
     kbanks = tuple(_kernel_bank(b) for b in r.blocks)
     x, f, f_act, dx, observed = (np.zeros(n) for _ in range(5))
@@ -310,7 +311,7 @@ def _run_compiled(kernel, r: _Runs, noise, threads: int, reduce=None) -> dict | 
         rec = np.zeros(1)
         sums, peaks = np.zeros((12, n)), np.zeros((5, n))
         cross, head, xt_ring = np.zeros((max_lag + 1, n)), np.zeros((max(max_lag, 1), n)), np.zeros((max_lag + 1, n))
-        width = min(NOISE_BLOCK, ticks) or 1
+        width = min(J1_BLOCK, ticks) or 1
         extra_arrays = (np.zeros((8, n)), np.ascontiguousarray(reference[:ticks], dtype=float), sums, peaks, cross,
                         head, xt_ring, np.zeros((width, n)), np.zeros((max_lag + width, n)))
         mode = 2
@@ -319,32 +320,30 @@ def _run_compiled(kernel, r: _Runs, noise, threads: int, reduce=None) -> dict | 
     converters = _converters(r)
     settings = (float(r.tick), int(r.lag_f), 0, bool(r.derivative), float(DEMAND_LIMIT), float(r.limit.min()),
                 float(r.capacity.min()), r.extras, mode)
-    if callable(noise):
-        # drawn a run at a time into rows (n, block), read by the kernel a tick at a time (block, n)
-        block = min(NOISE_BLOCK, ticks) or 1
-        drawn = (np.zeros((n, block)), np.zeros((n, block)))
-        buffers = (np.zeros((block, n)), np.zeros((block, n)))
+    draws = None
+    if isinstance(noise, _Draws):
+        if reduce is None:
+            raise ValueError("the kernel draws the noise in the reduced loop only")
+        draws = (noise.bitgens_x, noise.bitgens_f, noise.rms_x, noise.rms_f)
+        noise = (np.zeros(1), np.zeros(1))  # not read
     active = r.active
 
     def run_tile(lo: int, hi: int) -> None:
         # the runs are independent: a tile of them through every tick (the kernel releases the GIL)
         tile = slice(lo, hi)
         pos = 0
-        spans = [(0, ticks, 0, noise)] if not callable(noise) else [
-            (k, min(k + block, ticks), k, buffers) for k in range(0, ticks, block)]
-        # the noise of run i at tick k: [(k - base) * k_stride + i * i_stride]
-        strides = (n, 1)
-        for start, end, base, (nx_, nf_) in spans:
-            if callable(noise):
-                noise(lo, hi, start, end - start, *drawn)
-                for rows, columns in zip(drawn, buffers):
-                    kernel.transpose(rows, columns, n, lo, hi, block, end - start)
+        # the traces' loop in one span; the reduced one in blocks of J1_BLOCK ticks (J1's cross sums a block)
+        width = extra_arrays[7].shape[0] if reduce is not None else ticks
+        spans = [(k, min(k + width, ticks)) for k in range(0, ticks, width)] if ticks else []
+        # the noise of run i at tick k: [k * k_stride + i * i_stride]; a row (n,) is every tick's
+        strides = (0 if noise[0].ndim == 1 else n, 1)
+        arrays = (*fixed, *noise, *middle, *extra_arrays)
+        for start, end in spans:
             k = start
-            arrays = (*fixed, nx_, nf_, *middle, *extra_arrays)
             while k < end:
                 k, pos = kernel.run(k, ticks, n, lo, hi, kbanks, arrays, converters,
-                                    (*settings[:2], pos, *settings[3:], end, base, *strides, max_lag,
-                                     xt1_extra, start, extra_arrays[7].shape[0] if reduce is not None else 1))
+                                    (*settings[:2], pos, *settings[3:], end, 0, *strides, max_lag,
+                                     xt1_extra, start, width if reduce is not None else 1), draws)
                 if k >= end:
                     if reduce is not None:  # J1's cross sums of the block's ticks
                         kernel.correlate(extra_arrays[7], extra_arrays[8], cross, n, lo, hi, extra_arrays[7].shape[0],
@@ -641,20 +640,9 @@ def simulate_many(controllers: Sequence, plants: Sequence, config, seeds: Sequen
     reduce = output == "metrics" and kernel is not None
     start, cpu_start = time.perf_counter(), time.thread_time()
     if reduce:
-        # each run's noise generators, drawn from a block at a time in its tile's thread (the same streams as
-        # sensor_noises draws at once)
-        draws = _noise_draws(configs, tick) if config.noise else None
-
-        def noise(lo, hi, k, count, out_x, out_f):
-            if draws is None:
-                return  # the buffers stay zero
-            for i in range(lo, hi):
-                (rng_x, sd_x), (rng_f, sd_f) = draws[i]
-                for rng, sd, out in ((rng_x, sd_x, out_x), (rng_f, sd_f, out_f)):
-                    row = out[i, :count]
-                    rng.standard_normal(out=row)
-                    np.multiply(row, sd, out=row)
-
+        # each run's noise generators, from which the kernel draws a tick at a time in its tile's thread (the
+        # same streams as sensor_noises draws at once); no noise: zeros, read a tick at a time (stride 0)
+        noise = _noise_draws(configs, tick) if config.noise else (np.zeros(n), np.zeros(n))
         xt1_extra = 0 if config.timing == "reference" else -1  # x_t1: x1 (unconverted), or z1d
         red = _run_compiled(kernel, runs, noise, threads, (ref, rths.J1_MAX_LAG_TICKS, xt1_extra))
     else:
@@ -712,13 +700,27 @@ def simulate_many(controllers: Sequence, plants: Sequence, config, seeds: Sequen
     return results
 
 
-def _noise_draws(configs, tick) -> list:
-    """Each run's (generator, RMS) of its displacement and force noise: the streams and scales of
+@dataclass(frozen=True)
+class _Draws:
+    """Each run's displacement and force noise generators (numpy Generators; the kernel draws from their bit
+    generators, through ``bitgens_x`` and ``bitgens_f``, their capsules) and RMS values [m, N]."""
+
+    generators: tuple  # kept alive while the kernel draws: a capsule does not own its bit generator
+    bitgens_x: tuple
+    bitgens_f: tuple
+    rms_x: np.ndarray
+    rms_f: np.ndarray
+
+
+def _noise_draws(configs, tick) -> _Draws:
+    """Each run's generators and RMS values of its displacement and force noise: the streams and scales of
     :func:`milsim.rths.simulate.sensor_noises`."""
     from milsim.noise import stream_rng
 
-    out = []
+    gens, rms = [], []
     for c in configs:
-        sd_x, sd_f = c.sensor_noise.rms(tick)
-        out.append(((stream_rng(c.seed, "sensor_x"), sd_x), (stream_rng(c.seed, "sensor_f"), sd_f)))
-    return out
+        gens.append((stream_rng(c.seed, "sensor_x"), stream_rng(c.seed, "sensor_f")))
+        rms.append(c.sensor_noise.rms(tick))
+    rms_x, rms_f = (np.array([r[j] for r in rms], dtype=float) for j in (0, 1))
+    return _Draws(tuple(gens), tuple(g.bit_generator.capsule for g, _ in gens),
+                  tuple(g.bit_generator.capsule for _, g in gens), rms_x, rms_f)

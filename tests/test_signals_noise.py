@@ -93,3 +93,14 @@ def test_load_cell_noise_options_map_to_the_models():
 def test_bad_values_are_rejected(factory, match):
     with pytest.raises(ValueError, match=match):
         factory()
+
+
+def test_each_stream_is_its_child_of_the_seeds_seed_sequence():
+    # numpy's documented spawning (SeedSequence(seed).spawn(k)[i]), against the child built alone in stream_rng
+    from milsim.noise import STREAMS, stream_rng
+
+    for seed in (0, 7, 2**40 + 3):
+        children = np.random.SeedSequence(seed).spawn(len(STREAMS))
+        for name, child in zip(STREAMS, children):
+            np.testing.assert_array_equal(stream_rng(seed, name).standard_normal(64),
+                                          np.random.default_rng(child).standard_normal(64))

@@ -30,6 +30,24 @@ install(TARGETS milsim_tick LIBRARY DESTINATION milsim/plugin)
 Python_add_library(milsim_rths MODULE rths_kernel.cc WITH_SOABI)
 target_compile_options(milsim_rths PRIVATE -Wall -Wextra -Wno-psabi -Werror=return-type -O3 -ffp-contract=off
                        -fno-fast-math)
+# The reduced mode draws its noise with numpy's own normal generator, random_standard_normal of the static
+# libnpyrandom.a that numpy ships for extensions (numpy/random/lib), on the Generators' bit generators.
+execute_process(
+  COMMAND "${Python_EXECUTABLE}" -c
+          "import numpy, pathlib; print(numpy.get_include()); print(pathlib.Path(numpy.__file__).parent / 'random' / 'lib')"
+  OUTPUT_VARIABLE NUMPY_PATHS OUTPUT_STRIP_TRAILING_WHITESPACE RESULT_VARIABLE NUMPY_FOUND_RC)
+string(REPLACE "\n" ";" NUMPY_PATHS "${NUMPY_PATHS}")
+list(LENGTH NUMPY_PATHS NUMPY_PATHS_COUNT)
+if(NOT NUMPY_FOUND_RC EQUAL 0 OR NOT NUMPY_PATHS_COUNT EQUAL 2)
+  message(FATAL_ERROR "milsim: numpy was not found by ${Python_EXECUTABLE}")
+endif()
+list(GET NUMPY_PATHS 0 NUMPY_INCLUDE_DIR)
+list(GET NUMPY_PATHS 1 NUMPY_RANDOM_LIB_DIR)
+if(NOT EXISTS "${NUMPY_INCLUDE_DIR}/numpy/random/bitgen.h" OR NOT EXISTS "${NUMPY_RANDOM_LIB_DIR}/libnpyrandom.a")
+  message(FATAL_ERROR "milsim: numpy's bitgen.h or libnpyrandom.a not found (${NUMPY_INCLUDE_DIR}, ${NUMPY_RANDOM_LIB_DIR})")
+endif()
+target_include_directories(milsim_rths PRIVATE "${NUMPY_INCLUDE_DIR}")
+target_link_libraries(milsim_rths PRIVATE "${NUMPY_RANDOM_LIB_DIR}/libnpyrandom.a" m)
 set_target_properties(milsim_rths PROPERTIES OUTPUT_NAME _rths CXX_VISIBILITY_PRESET hidden)
 install(TARGETS milsim_rths LIBRARY DESTINATION milsim/plugin)
 

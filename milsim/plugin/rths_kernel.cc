@@ -18,8 +18,12 @@
 // here), so the state carries over between calls. The loop runs without the GIL.
 //
 // Mode 2 (reduced, the sweep's path) records no trace: each tick adds what J1-J9 need to per-run sums (Reduce),
-// and J1's cross sums over lags 0..L are formed a block of ticks at a time (correlate); transpose turns the
-// runs' noise, drawn a run at a time, into rows a tick each.
+// and J1's cross sums over lags 0..L are formed a block of ticks at a time (correlate).
+//
+// The reduced mode may draw the noise itself (draws): each run's two numpy Generators' bit generators (their
+// capsules) and RMS values; a tick's value of run i is random_standard_normal(bitgen) * rms, the function
+// Generator.standard_normal fills its output with (numpy's libnpyrandom, linked here), so each run's stream
+// is the one milsim.rths.simulate.sensor_noises draws at once, value for value.
 
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
@@ -29,6 +33,11 @@
 #include <cstring>
 #include <string>
 #include <vector>
+
+#include <numpy/random/bitgen.h>
+
+// numpy/random/distributions.h's (libnpyrandom.a), declared here to keep numpy's C headers out
+extern "C" double random_standard_normal(bitgen_t* bitgen_state);
 
 namespace {
 
@@ -263,6 +272,11 @@ struct Loop {
   const Convert *conv_f, *conv_z1, *conv_z1d, *conv_z1c, *inner_da, *inner_ad;
   const double *z0, *noise_x, *noise_f, *ke, *ce, *me;
   long noise_base, noise_k_stride, noise_i_stride;  // noise of run i at tick k: [(k - base) * k_stride + i * i_stride]
+  // or (draw) drawn a tick at a time: run i's bit generators and RMS values (the module comment)
+  bool draw;
+  bitgen_t* const* gen_x;
+  bitgen_t* const* gen_f;
+  const double *sd_x, *sd_f;
   double *rec, *x, *f, *f_act, *dx, *observed, *peak, *ring, *w, *x_old;
   // kReduce: the planes of the tick (8, n), the reference (ticks, 3), the sums (module comment above)
   double* tick_planes;
@@ -306,6 +320,9 @@ inline void Reduce(const Loop& a, long k, const double* __restrict xt1, const do
   double* __restrict p2 = p0 + 2 * n;
   double* __restrict p3 = p0 + 3 * n;
   double* __restrict p4 = p0 + 4 * n;
+  // no row overlaps another (GCC does not act on restrict-qualified locals: without ivdep it checks 20
+  // pointers for overlap at run time, gives up, and leaves this loop scalar)
+#pragma GCC ivdep
   for (long i = lo; i < hi; ++i) {
     const double m = xm[i], r = xt1[i];
     const double e2 = m - r, e4 = m - y1, e6 = xt2[i] - y2, e7 = xt3[i] - y3;
@@ -364,8 +381,10 @@ long RunTicks(const Loop& a, long* ring_pos, bool* flagged_out) {
       std::memcpy(plane(1, k) + lo, x + lo, sizeof(double) * (hi - lo));
     }
     if (!reduce) std::memcpy(plane(7, k) + lo, observed + lo, sizeof(double) * (hi - lo));
-    const double* nf = noise_f + (k - a.noise_base) * nk;
-    if (ni == 1) {
+    const double* nf = a.draw ? nullptr : noise_f + (k - a.noise_base) * nk;
+    if (a.draw) {
+      for (long i = lo; i < hi; ++i) w[i] = f[i] + random_standard_normal(a.gen_f[i]) * a.sd_f[i];
+    } else if (ni == 1) {
       for (long i = lo; i < hi; ++i) w[i] = f[i] + nf[i];
     } else {
       for (long i = lo; i < hi; ++i) w[i] = f[i] + nf[i * ni];
@@ -382,8 +401,10 @@ long RunTicks(const Loop& a, long* ring_pos, bool* flagged_out) {
     }
     if (!reduce) std::memcpy(plane(4, k) + lo, w + lo, sizeof(double) * (hi - lo));
     double* z1m = plane(5, k);
-    const double* nxk = noise_x + (k - a.noise_base) * nk;
-    if (ni == 1) {
+    const double* nxk = a.draw ? nullptr : noise_x + (k - a.noise_base) * nk;
+    if (a.draw) {
+      for (long i = lo; i < hi; ++i) z1m[i] = x[i] + random_standard_normal(a.gen_x[i]) * a.sd_x[i];
+    } else if (ni == 1) {
       for (long i = lo; i < hi; ++i) z1m[i] = x[i] + nxk[i];
     } else {
       for (long i = lo; i < hi; ++i) z1m[i] = x[i] + nxk[i * ni];
@@ -429,7 +450,10 @@ long RunTicks(const Loop& a, long* ring_pos, bool* flagged_out) {
     std::memcpy(x + lo, plant.output(0) + lo, sizeof(double) * (hi - lo));
     std::memcpy(f_act + lo, plant.output(1) + lo, sizeof(double) * (hi - lo));
     std::memcpy(observed + lo, f_act + lo, sizeof(double) * (hi - lo));
-    for (long i = lo; i < hi; ++i) peak[i] = std::fmax(peak[i], std::fabs(f_act[i]));  // a NaN leaves it
+    for (long i = lo; i < hi; ++i) {  // a NaN leaves it (the comparison is false); fmax's value, inline
+      const double v = std::fabs(f_act[i]);
+      peak[i] = v > peak[i] ? v : peak[i];
+    }
     if (derivative) {
       for (long i = lo; i < hi; ++i) {
         const double new_dx = exact_rate ? (x[i] - x_old[i]) * rate : (x[i] - x_old[i]) / tick;
@@ -472,12 +496,14 @@ long RunTicks(const Loop& a, long* ring_pos, bool* flagged_out) {
 //   converters: (f, z1, z1d, z1c, inner_da, inner_ad), each (on, limit, quantum)
 //   settings: (tick, lag_f, ring_pos, derivative, demand_limit, x_limit, capacity, extras, mode, k_end,
 //              noise_base, noise_k_stride, noise_i_stride, L, xt1_extra, block_start, block_width)
+//   draws (optional, kReduce only): None, or (bit generators of x (n capsules), of f (n), RMS of x (n,), of f (n,)):
+//            the noise drawn here (the module comment); noise_x and noise_f are then not read (any size)
 PyObject* Run(PyObject* self, PyObject* args) {
   (void)self;
   long k0, ticks, n, lo, hi;
-  PyObject *banks, *arrays, *converters, *settings;
-  if (!PyArg_ParseTuple(args, "lllllO!O!O!O!", &k0, &ticks, &n, &lo, &hi, &PyTuple_Type, &banks, &PyTuple_Type,
-                        &arrays, &PyTuple_Type, &converters, &PyTuple_Type, &settings))
+  PyObject *banks, *arrays, *converters, *settings, *draws = Py_None;
+  if (!PyArg_ParseTuple(args, "lllllO!O!O!O!|O", &k0, &ticks, &n, &lo, &hi, &PyTuple_Type, &banks, &PyTuple_Type,
+                        &arrays, &PyTuple_Type, &converters, &PyTuple_Type, &settings, &draws))
     return nullptr;
   double tick, demand_limit, x_limit, capacity;
   long lag, pos, extras, k_end, noise_base, noise_k_stride, noise_i_stride, max_lag, xt1_extra, block_start,
@@ -545,12 +571,42 @@ PyObject* Run(PyObject* self, PyObject* args) {
   const bool reduce = mode == kReduce;
   const long nrec = 8 + extras;
   auto item = [&](int i) { return PyTuple_GET_ITEM(arrays, i); };
-  // the noise read: the last tick of the call of the last run
-  const Py_ssize_t noise_count = k_end > k0 ? (k_end - 1 - noise_base) * noise_k_stride + (n - 1) * noise_i_stride + 1 : 0;
+  const bool draw = draws != Py_None;
+  std::vector<bitgen_t*> gens(draw ? 2 * n : 0);
+  const double *sd_x = nullptr, *sd_f = nullptr;
+  if (draw) {
+    PyObject *gx, *gf, *sx, *sf;
+    if (!reduce) {
+      PyErr_SetString(PyExc_ValueError, "run: the noise is drawn in the reduced mode (2) only");
+      return nullptr;
+    }
+    if (!PyArg_ParseTuple(draws, "O!O!OO", &PyTuple_Type, &gx, &PyTuple_Type, &gf, &sx, &sf)) return nullptr;
+    (void)sx;  // the RMS arrays are taken with the other arrays below
+    (void)sf;
+    if (PyTuple_GET_SIZE(gx) != n || PyTuple_GET_SIZE(gf) != n) {
+      PyErr_Format(PyExc_ValueError, "run: draws need %ld bit generators of x and of f, got %zd and %zd", n,
+                   PyTuple_GET_SIZE(gx), PyTuple_GET_SIZE(gf));
+      return nullptr;
+    }
+    for (long i = 0; i < 2 * n; ++i) {
+      PyObject* capsule = PyTuple_GET_ITEM(i < n ? gx : gf, i < n ? i : i - n);
+      gens[i] = static_cast<bitgen_t*>(PyCapsule_GetPointer(capsule, "BitGenerator"));
+      if (!gens[i]) return nullptr;  // not a numpy bit generator's capsule: PyCapsule_GetPointer's error
+    }
+  }
+  // the noise read: the last tick of the call of the last run (none when drawn here)
+  const Py_ssize_t noise_count =
+      (k_end > k0 && !draw) ? (k_end - 1 - noise_base) * noise_k_stride + (n - 1) * noise_i_stride + 1 : 0;
   double* z0 = buffers.Get<double>(item(0), ticks, "z0", "d");
   double* noise_x = z0 ? buffers.Get<double>(item(1), noise_count, "noise_x", "d", true) : nullptr;
   double* noise_f = noise_x ? buffers.Get<double>(item(2), noise_count, "noise_f", "d", true) : nullptr;
   double* rec = noise_f ? buffers.Get<double>(item(3), reduce ? 0 : nrec * ticks * n, "rec", "d", reduce) : nullptr;
+  if (rec && draw) {
+    PyObject *sx = PyTuple_GET_ITEM(draws, 2), *sf = PyTuple_GET_ITEM(draws, 3);
+    sd_x = buffers.Get<double>(sx, n, "RMS of x", "d");
+    sd_f = sd_x ? buffers.Get<double>(sf, n, "RMS of f", "d") : nullptr;
+    if (!sd_f) return nullptr;
+  }
   double* vec[9] = {nullptr};
   const char* vec_names[9] = {"x", "f", "f_act", "dx", "observed", "peak", "ke", "ce", "me"};
   bool ok = rec != nullptr;
@@ -576,7 +632,8 @@ PyObject* Run(PyObject* self, PyObject* args) {
 
   Loop loop{k0, k_end, ticks, n, lo, hi, lag, extras, derivative, mode, tick, demand_limit, x_limit, capacity,
             &numerical, &prefilter, &pi, &plant, &conv_f, &conv_z1, &conv_z1d, &conv_z1c, &inner_da, &inner_ad,
-            z0, noise_x, noise_f, ke, ce, me, noise_base, noise_k_stride, noise_i_stride,
+            z0, noise_x, noise_f, ke, ce, me, noise_base, noise_k_stride, noise_i_stride, draw,
+            gens.data(), gens.data() + (draw ? n : 0), sd_x, sd_f,
             rec, x, f, f_act, dx, observed, peak, ring, w, x_old,
             reduced[0], reduced[1], reduced[2], reduced[3], reduced[4], reduced[5], reduced[6], max_lag, xt1_extra,
             reduced[7], reduced[8], block_start, block_width};
@@ -630,33 +687,6 @@ void CorrelateRuns(const double* m_block, double* r_block, double* cross, long n
     std::memmove(r_block + j * n + lo, r_block + (count + j) * n + lo, sizeof(double) * (hi - lo));
 }
 
-// transpose(src, dst, n, lo, hi, width, count): rows lo..hi-1 of src (n, width), columns 0..count-1, into
-// columns lo..hi-1 of dst (width, n), eight rows at a time (the reduced loop's noise: drawn a run at a time,
-// read a tick at a time).
-PyObject* Transpose(PyObject* self, PyObject* args) {
-  (void)self;
-  PyObject *src_obj, *dst_obj;
-  long n, lo, hi, width, count;
-  if (!PyArg_ParseTuple(args, "OOlllll", &src_obj, &dst_obj, &n, &lo, &hi, &width, &count)) return nullptr;
-  if (n < 1 || lo < 0 || hi > n || lo >= hi || width < 1 || count < 0 || count > width) {
-    PyErr_Format(PyExc_ValueError, "transpose: 0 <= lo < hi <= n and 0 <= count <= width, got n %ld, lo %ld, "
-                 "hi %ld, width %ld, count %ld", n, lo, hi, width, count);
-    return nullptr;
-  }
-  Buffers buffers;
-  double* src = buffers.Get<double>(src_obj, n * width, "src", "d");
-  double* dst = src ? buffers.Get<double>(dst_obj, width * n, "dst", "d") : nullptr;
-  if (!dst) return nullptr;
-  Py_BEGIN_ALLOW_THREADS
-  for (long i0 = lo; i0 < hi; i0 += 8) {
-    const long g = hi - i0 < 8 ? hi - i0 : 8;
-    for (long k = 0; k < count; ++k)
-      for (long q = 0; q < g; ++q) dst[k * n + i0 + q] = src[(i0 + q) * width + k];
-  }
-  Py_END_ALLOW_THREADS
-  Py_RETURN_NONE;
-}
-
 // correlate(m_block, r_block, cross, n, lo, hi, width, count, L): CorrelateRuns on C-contiguous float64 arrays.
 PyObject* Correlate(PyObject* self, PyObject* args) {
   (void)self;
@@ -684,9 +714,8 @@ PyMethodDef kMethods[] = {
     {"run", Run, METH_VARARGS,
      "run(k0, ticks, n, lo, hi, banks, arrays, converters, settings) -> (k, ring_pos): the vectorised vRTHS loop "
      "of runs lo..hi-1 from tick k0 until k_end (k = k_end) or the first tick whose checks flag a run (k, that "
-     "tick, done); its traces recorded, or (mode 2) reduced to what J1-J9 need."},
-    {"transpose", Transpose, METH_VARARGS,
-     "transpose(src, dst, n, lo, hi, width, count): rows lo..hi-1 of src (n, width) into columns of dst (width, n)."},
+     "tick, done); its traces recorded, or (mode 2) reduced to what J1-J9 need, its noise drawn here when "
+     "draws are given."},
     {"correlate", Correlate, METH_VARARGS,
      "correlate(m_block, r_block, cross, n, lo, hi, width, count, L): J1's cross sums of a block of ticks of the "
      "reduced mode (mode 2) for runs lo..hi-1."},

@@ -249,8 +249,9 @@ def sensor_noises(config: SimulationConfig, ticks: int) -> tuple[np.ndarray, np.
     Each draws from its own stream of the run's seed, the ``"sensor_x"`` and ``"sensor_f"`` children of
     ``SeedSequence(config.seed)`` (:func:`milsim.noise.stream_rng`): independent of each other and of the
     perturbed plants' ``"perturbation"`` stream (they once shared one generator, x drawn before f). The
-    vectorised runner (:mod:`milsim.rths_batch`) draws its runs' noise here too, so its noise is this one
-    bit for bit."""
+    vectorised runner (:mod:`milsim.rths_batch`) draws its traced runs' noise here too, and its reduced loop
+    the same streams a tick at a time in its kernel, with numpy's own normal generator, so its noise is this
+    one bit for bit."""
     ticks = int(ticks)
     if not config.noise:
         return np.zeros(ticks), np.zeros(ticks)
