@@ -319,3 +319,17 @@ def test_worst_cases_put_aborted_runs_first():
     assert select_cases(rows, "compensator", "rms", 1) == [1, 4]
     assert select_cases(rows, "compensator", "rms", 2) == [1, 2, 4]
     assert select_cases(rows, "compensator", "rms", 0, cases=[3]) == [3]
+
+
+def test_a_recorded_rerun_is_the_sweeps_row_within_1e_12():
+    # issue 13: a case equals its run alone bit for bit or within 1e-12 relative; the vRTHS rows' NRMS errors
+    # (one pass of sums) lie 1.6e-14 from the rerun's (numpy's std) on examples/rths-perturbed.toml's case 44
+    from milsim.commands.sweep import _same_row
+
+    row = {"case": 44, "status": "completed", "J2": 11.139029156670581, "J1_subsample": math.nan, "wall_time_s": 1.0}
+    rerun = dict(row, J2=11.13902915667063, wall_time_s=9.0)
+    assert _same_row(rerun, row)
+    assert not _same_row(dict(rerun, J2=11.139029156670581 * (1 + 1e-9)), row)
+    assert not _same_row(dict(rerun, J2=math.nan), row)
+    assert not _same_row(dict(rerun, status="actuator capacity exceeded"), row)
+    assert not _same_row(rerun, None)

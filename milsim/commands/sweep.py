@@ -127,7 +127,15 @@ def _default(adapter, key: str):
     return getattr(defaults, key, None) if not isinstance(defaults, dict) else defaults.get(key)
 
 
+#: How far a recorded rerun's metric may lie from the sweep's row and still be the same (issue 13: a case's
+#: result equals its run alone bit for bit or within 1e-12 relative; the vRTHS rows' NRMS errors come from one
+#: pass of sums in the reduced loop, numpy's two-pass std alone: 1.6e-14 apart measured).
+SAME_ROW_RTOL = 1e-12
+
+
 def _same_row(a: dict, b: dict | None) -> bool:
+    """Whether the recorded rerun's row ``a`` is the sweep's row ``b``: every value equal, floats within
+    :data:`SAME_ROW_RTOL` relative (NaN equal to NaN), the wall time aside."""
     import math
 
     if b is None:
@@ -136,8 +144,12 @@ def _same_row(a: dict, b: dict | None) -> bool:
         if key == "wall_time_s":
             continue
         other = b.get(key)
-        if isinstance(value, float) and isinstance(other, float) and math.isnan(value) and math.isnan(other):
-            continue
+        if isinstance(value, float) and isinstance(other, float):
+            if math.isnan(value) and math.isnan(other):
+                continue
+            if math.isclose(value, other, rel_tol=SAME_ROW_RTOL, abs_tol=0.0):
+                continue
+            return False
         if value != other:
             return False
     return True
