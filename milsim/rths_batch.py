@@ -40,12 +40,12 @@ plant under several controllers) and builds no :class:`milsim.rths.ControlPlant`
 code) unless a run faults and its message is wanted.
 
 Speed (issue 13's target: 5000 plant-seconds per wall second for the sweep, setup included; ``milsim bench
---only linear-plants``, 256 perturbed plants, 10 s of El Centro, each configuration in a fresh process): the
-sweep's path 1662 on one thread and 2180 on two (at a load average of 0.15-0.70), the traced call 661 and
-931, the numpy loop 224, in one run. Where one thread's
-time goes (``cProfile`` with ``time.thread_time``): the kernel's tick loop 0.7-0.9 s (about 0.2 s of it the
-reductions), the noise draws 0.3 s, J1's correlation 0.05 s, the setup 0.1-0.2 s. The setup's matrix
-exponentials (three a plant, 6x6 to 8x8) run with scipy's OpenBLAS on one thread (:class:`_OneBlasThread`).
+--only linear-plants``, 256 perturbed plants, 10 s of El Centro, each configuration in a fresh process, the
+sweep's path the fastest of 5 calls): 3489-4660 on two threads in two runs, the host varying the kernel's
+speed by 1.6x within minutes. Where one thread's time goes: the kernel's tick loop with its noise draws about
+0.58 s (the draws, numpy's own normals at 12-15 ns each, about 0.25 s), J1's correlation 0.07 s, the setup
+0.06 s. The setup's matrix exponentials (three a plant, 6x6 to 8x8) run with scipy's OpenBLAS on one thread
+(:class:`_OneBlasThread`).
 
 Length: over 600 lines, because the numpy loop (the reference) and the compiled kernel's set-up are kept
 side by side, with the reduced mode's sums (J1-J9 without traces) that the sweep's path uses beside the
