@@ -33,6 +33,15 @@ Errors from user input (``ValueError``, and ``OSError``, ``TypeError``, ``KeyErr
 a file or a value the user gave) become exit status 2 with one line; any other exception is a bug and keeps
 its traceback. ``milsim --help`` and ``milsim list`` import only what they need (the command's own module,
 the registries), so they answer at once.
+
+BLAS threads
+------------
+A command runs OpenBLAS on one thread (``OPENBLAS_NUM_THREADS=1`` unless already set, before numpy loads):
+milsim's matrices are small, and its parallel work has threads and processes of its own (``mujoco.batch``,
+the kernels' tiles, Dask workers, which inherit the setting). OpenBLAS's worker threads, woken by an
+occasional larger call (a least-squares fit over a run's samples), spin after it: a chirp run without a
+recording used 0.2 s of CPU on them beside 0.39 s on its own thread, competing for this 2-core machine with
+Rerun's writer thread and the kernels' threads.
 """
 
 from __future__ import annotations
@@ -83,6 +92,9 @@ def _command(argv: list[str]) -> str | None:
 def main(argv: list[str] | None = None) -> int:
     """Run the command line ``argv`` (default ``sys.argv[1:]``); returns the exit status (module docstring)."""
     argv = list(sys.argv[1:] if argv is None else argv)
+    import os
+
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # BLAS threads (module docstring); no effect once numpy is loaded
     parser = build_parser(_command(argv))
     args, extra = parser.parse_known_args(argv)
     if not getattr(args, "func", None):
