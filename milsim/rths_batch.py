@@ -219,7 +219,7 @@ def _kernel_bank(blocks: Sequence[DiscreteSS]) -> tuple:
     nx = max(b.nstates for b in blocks)
     nu, ny = blocks[0].ninputs, blocks[0].noutputs
     r, m = nx + ny, nx + nu
-    c, v = np.zeros((r, m, n)), np.zeros((m, n))
+    c, v = np.zeros((r, m, n)), _zeros(m, n)
     distinct: dict[int, np.ndarray] = {}
     for i, b in enumerate(blocks):
         if id(b) not in distinct:  # runs that share a block share its padded matrix
@@ -235,7 +235,7 @@ def _kernel_bank(blocks: Sequence[DiscreteSS]) -> tuple:
     for row in range(r):
         js = np.flatnonzero(nonzero[row])
         cols[row, :js.size] = js
-    return c, v, np.zeros((r, n)), cols, nonzero.sum(axis=1).astype(np.int32), nx, nu, ny
+    return c, v, _zeros(r, n), cols, nonzero.sum(axis=1).astype(np.int32), nx, nu, ny
 
 
 @dataclass
@@ -264,6 +264,19 @@ class _Runs:
     peak: np.ndarray
 
 
+def _zeros(*shape: int) -> np.ndarray:
+    """Zeros, C-contiguous, starting on a 64-byte cache line. The compiled loop's tiles share every (rows, n)
+    array that it writes a tick at a time, each tile its own columns; numpy starts such arrays 32 bytes into
+    a line here, so the line holding a tile boundary's columns was written by both threads in every row
+    (false sharing). On a line of its own, a tile of a multiple of 8 runs starts a line. (Measured: within
+    this machine's noise, 0.763 against 0.799 s of CPU, best of 6 calls of the bench's 256 plants on 2
+    threads.)"""
+    count = int(np.prod(shape))
+    raw = np.zeros(count + 8)
+    start = (-raw.ctypes.data % 64) // 8
+    return raw[start:start + count].reshape(shape)
+
+
 def _converters(r: _Runs) -> tuple:
     conv = r.conv
     out = tuple((name in conv, conv[name].limit if name in conv else 0.0, conv[name].quantum if name in conv else 0.0)
@@ -273,7 +286,7 @@ def _converters(r: _Runs) -> tuple:
 
 def _tiles(n: int, threads: int, run_tile) -> None:
     """``run_tile(lo, hi)`` over tiles of at most :data:`TILE` runs, on ``threads`` threads."""
-    size = min(TILE, -(-n // threads))
+    size = min(TILE, -(-(-(-n // threads)) // 8) * 8)  # a multiple of 8 runs: each tile starts a cache line (_zeros)
     tiles = [(lo, min(lo + size, n)) for lo in range(0, n, size)]
     if threads == 1 or len(tiles) == 1:
         for lo, hi in tiles:
@@ -297,9 +310,9 @@ def _run_compiled(kernel, r: _Runs, noise, threads: int, reduce=None) -> dict | 
     J1-J9 need, returned by name."""
     n, ticks = r.n, r.ticks
     kbanks = tuple(_kernel_bank(b) for b in r.blocks)
-    x, f, f_act, dx, observed = (np.zeros(n) for _ in range(5))
+    x, f, f_act, dx, observed = (_zeros(n) for _ in range(5))
     state = (x, f, f_act, dx, observed, r.peak)
-    ring = np.zeros((max(r.lag_f, 1), n))
+    ring = _zeros(max(r.lag_f, 1), n)
     planes = ["f", "z1", "z1d", "z1c", "w", "z1m", "r", "F", *r.names[6:6 + r.extras]]
     if reduce is None:
         # not zeroed: the loop writes every trace a result reads (up to each run's end); f and z1 it does not record
@@ -309,14 +322,14 @@ def _run_compiled(kernel, r: _Runs, noise, threads: int, reduce=None) -> dict | 
     else:
         reference, max_lag, xt1_extra = reduce
         rec = np.zeros(1)
-        sums, peaks = np.zeros((12, n)), np.zeros((5, n))
-        cross, head, xt_ring = np.zeros((max_lag + 1, n)), np.zeros((max(max_lag, 1), n)), np.zeros((max_lag + 1, n))
+        sums, peaks = _zeros(12, n), _zeros(5, n)
+        cross, head, xt_ring = _zeros(max_lag + 1, n), _zeros(max(max_lag, 1), n), _zeros(max_lag + 1, n)
         width = min(J1_BLOCK, ticks) or 1
-        extra_arrays = (np.zeros((8, n)), np.ascontiguousarray(reference[:ticks], dtype=float), sums, peaks, cross,
-                        head, xt_ring, np.zeros((width, n)), np.zeros((max_lag + width, n)))
+        extra_arrays = (_zeros(8, n), np.ascontiguousarray(reference[:ticks], dtype=float), sums, peaks, cross,
+                        head, xt_ring, _zeros(width, n), _zeros(max_lag + width, n))
         mode = 2
     fixed = (np.ascontiguousarray(r.z0, dtype=float),)
-    middle = (rec, *state, *(np.ascontiguousarray(a, dtype=float) for a in r.specimen), ring, np.zeros((2, n)))
+    middle = (rec, *state, *(np.ascontiguousarray(a, dtype=float) for a in r.specimen), ring, _zeros(2, n))
     converters = _converters(r)
     settings = (float(r.tick), int(r.lag_f), 0, bool(r.derivative), float(DEMAND_LIMIT), float(r.limit.min()),
                 float(r.capacity.min()), r.extras, mode)
@@ -635,7 +648,7 @@ def simulate_many(controllers: Sequence, plants: Sequence, config, seeds: Sequen
                  limit=np.full(n, float(DIVERGENCE_LIMIT)), capacity=np.full(n, float(config.capacity)),
                  faults=_Faults(plants, tick, force_mode, config), derivative=force_mode == "derivative",
                  extras=len(outputs) - 1, names=names, active=np.ones(n, dtype=bool), ends=np.full(n, ticks),
-                 reasons=[None] * n, peak=np.zeros(n))
+                 reasons=[None] * n, peak=_zeros(n))
     configs = [replace(config, seed=int(seed)) for seed in seeds]
     reduce = output == "metrics" and kernel is not None
     start, cpu_start = time.perf_counter(), time.thread_time()
