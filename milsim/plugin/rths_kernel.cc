@@ -71,63 +71,44 @@ inline V4 Load(const double* p) {
 
 inline void Store(double* p, V4 v) { std::memcpy(p, &v, sizeof v); }
 
+// Runs i..i+4Q-1 of one bank step (StepRuns), Q vector accumulators a row (the row's sum stays in registers,
+// Q chains of additions overlap, and the row's loop and its exit are paid once for 4Q runs). Inlined into
+// each of StepRuns's clones.
+template <int Q>
+__attribute__((always_inline)) inline void StepChunk(const Bank& b, long i) {
+  const long n = b.n_, m = b.m;
+  for (long row = 0; row < b.r; ++row) {
+    double* o = b.out + row * n + i;
+    const int32_t count = b.ncols[row];
+    if (count == 0) {
+      for (int q = 0; q < 4 * Q; ++q) o[q] = 0.0;
+      continue;
+    }
+    const int32_t* js = b.cols + row * m;
+    const double* cc = b.c + (row * m + js[0]) * n + i;
+    const double* vv = b.v + js[0] * n + i;
+    V4 a[Q];
+    for (int q = 0; q < Q; ++q) a[q] = Load(cc + 4 * q) * Load(vv + 4 * q);
+    for (int32_t t = 1; t < count; ++t) {
+      cc = b.c + (row * m + js[t]) * n + i;
+      vv = b.v + js[t] * n + i;
+      for (int q = 0; q < Q; ++q) a[q] = a[q] + Load(cc + 4 * q) * Load(vv + 4 * q);
+    }
+    for (int q = 0; q < Q; ++q) Store(o + 4 * q, a[q]);
+  }
+}
+
 // One step of a bank's runs lo..hi-1: every output and next-state row is the sum of its nonzero column
 // terms c * v in ascending column order, a product then a sum. Thirty-two runs at a time in eight vector
-// accumulators (the row's sum stays in registers, eight chains of additions overlap, and the row's loop and
-// its exit are paid once for 32 runs), then sixteen in four, the rest one run at a time with the same
-// operations. Compiled for AVX-512, AVX2 and baseline x86-64, chosen at load time.
+// accumulators (StepChunk; the row loop's exit is then mispredicted once for 32 runs), then sixteen in four,
+// the rest one run at a time with the same operations. Compiled for AVX-512, AVX2 and baseline x86-64, chosen
+// at load time.
 __attribute__((target_clones("avx512f", "avx2", "default")))
 void StepRuns(const Bank& b, long lo, long hi) {
   const long n = b.n_, m = b.m;
   long i = lo;
-  for (; i + 32 <= hi; i += 32) {
-    for (long row = 0; row < b.r; ++row) {
-      double* o = b.out + row * n + i;
-      const int32_t count = b.ncols[row];
-      if (count == 0) {
-        for (int q = 0; q < 32; ++q) o[q] = 0.0;
-        continue;
-      }
-      const int32_t* js = b.cols + row * m;
-      const double* cc = b.c + (row * m + js[0]) * n + i;
-      const double* vv = b.v + js[0] * n + i;
-      V4 a[8];
-      for (int q = 0; q < 8; ++q) a[q] = Load(cc + 4 * q) * Load(vv + 4 * q);
-      for (int32_t t = 1; t < count; ++t) {
-        cc = b.c + (row * m + js[t]) * n + i;
-        vv = b.v + js[t] * n + i;
-        for (int q = 0; q < 8; ++q) a[q] = a[q] + Load(cc + 4 * q) * Load(vv + 4 * q);
-      }
-      for (int q = 0; q < 8; ++q) Store(o + 4 * q, a[q]);
-    }
-  }
-  for (; i + 16 <= hi; i += 16) {
-    for (long row = 0; row < b.r; ++row) {
-      double* o = b.out + row * n + i;
-      const int32_t count = b.ncols[row];
-      if (count == 0) {
-        for (int q = 0; q < 16; ++q) o[q] = 0.0;
-        continue;
-      }
-      const int32_t* js = b.cols + row * m;
-      const double* cc = b.c + (row * m + js[0]) * n + i;
-      const double* vv = b.v + js[0] * n + i;
-      V4 a0 = Load(cc) * Load(vv), a1 = Load(cc + 4) * Load(vv + 4);
-      V4 a2 = Load(cc + 8) * Load(vv + 8), a3 = Load(cc + 12) * Load(vv + 12);
-      for (int32_t t = 1; t < count; ++t) {
-        cc = b.c + (row * m + js[t]) * n + i;
-        vv = b.v + js[t] * n + i;
-        a0 = a0 + Load(cc) * Load(vv);
-        a1 = a1 + Load(cc + 4) * Load(vv + 4);
-        a2 = a2 + Load(cc + 8) * Load(vv + 8);
-        a3 = a3 + Load(cc + 12) * Load(vv + 12);
-      }
-      Store(o, a0);
-      Store(o + 4, a1);
-      Store(o + 8, a2);
-      Store(o + 12, a3);
-    }
-  }
+  for (; i + 32 <= hi; i += 32) StepChunk<8>(b, i);
+  for (; i + 16 <= hi; i += 16) StepChunk<4>(b, i);
   for (; i < hi; ++i) {
     for (long row = 0; row < b.r; ++row) {
       const int32_t count = b.ncols[row];
