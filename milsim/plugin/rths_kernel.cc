@@ -100,7 +100,7 @@ __attribute__((always_inline)) inline void StepChunk(const Bank& b, long i) {
 
 // One step of a bank's runs lo..hi-1: every output and next-state row is the sum of its nonzero column
 // terms c * v in ascending column order, a product then a sum. Thirty-two runs at a time in eight vector
-// accumulators (StepChunk; the row loop's exit is then mispredicted once for 32 runs), then sixteen in four,
+// accumulators (StepChunk; each row's loop and its exit are then paid once for 32 runs), then sixteen in four,
 // the rest one run at a time with the same operations. Compiled for AVX-512, AVX2 and baseline x86-64, chosen
 // at load time.
 __attribute__((target_clones("avx512f", "avx2", "default")))
