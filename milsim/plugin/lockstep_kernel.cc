@@ -181,44 +181,38 @@ struct Kernel {
     return true;
   }
 
+  // The item `key` of the spec `dict` (borrowed), or nullptr with a KeyError that names it.
+  static PyObject* Item(PyObject* dict, const char* key) {
+    PyObject* o = PyDict_GetItemString(dict, key);
+    if (o == nullptr) PyErr_Format(PyExc_KeyError, "the lockstep kernel's spec lacks %s", key);
+    return o;
+  }
+
   bool Key(PyObject* dict, const char* key, Arr* out, int ndim, char type, Py_ssize_t d0 = -1,
            Py_ssize_t d1 = -1, Py_ssize_t d2 = -1) {
-    PyObject* o = PyDict_GetItemString(dict, key);
-    if (o == nullptr) {
-      PyErr_Format(PyExc_KeyError, "the lockstep kernel's spec lacks %s", key);
-      return false;
-    }
-    return Get(o, key, out, ndim, type, d0, d1, d2);
+    PyObject* o = Item(dict, key);
+    return o != nullptr && Get(o, key, out, ndim, type, d0, d1, d2);
   }
 
   static bool Number(PyObject* dict, const char* key, double* out) {
-    PyObject* o = PyDict_GetItemString(dict, key);
-    if (o == nullptr) {
-      PyErr_Format(PyExc_KeyError, "the lockstep kernel's spec lacks %s", key);
-      return false;
-    }
+    PyObject* o = Item(dict, key);
+    if (o == nullptr) return false;
     *out = PyFloat_AsDouble(o);
     return !PyErr_Occurred();
   }
 
   static bool Integer(PyObject* dict, const char* key, long* out) {
-    PyObject* o = PyDict_GetItemString(dict, key);
-    if (o == nullptr) {
-      PyErr_Format(PyExc_KeyError, "the lockstep kernel's spec lacks %s", key);
-      return false;
-    }
+    PyObject* o = Item(dict, key);
+    if (o == nullptr) return false;
     *out = PyLong_AsLong(o);
     return !PyErr_Occurred();
   }
 
   bool ParseBank(PyObject* spec, const char* key, Bank* b) {
-    PyObject* t = PyDict_GetItemString(spec, key);
+    PyObject* t = Item(spec, key);
     long nx, nu, ny;
     PyObject *coeffs, *v, *out, *cols;
-    if (t == nullptr || !PyArg_ParseTuple(t, "OOOOlll", &coeffs, &v, &out, &cols, &nx, &nu, &ny)) {
-      if (!PyErr_Occurred()) PyErr_Format(PyExc_KeyError, "the lockstep kernel's spec lacks %s", key);
-      return false;
-    }
+    if (t == nullptr || !PyArg_ParseTuple(t, "OOOOlll", &coeffs, &v, &out, &cols, &nx, &nu, &ny)) return false;
     b->nx = nx, b->nu = nu, b->ny = ny, b->r = nx + ny;
     const Py_ssize_t m = nx + nu, size = m > b->r ? m : b->r;
     if (!Get(coeffs, key, &b->coeffs, 3, 'd', b->r, m, n) || !Get(v, key, &b->v, 2, 'd', size, n) ||

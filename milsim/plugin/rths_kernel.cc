@@ -375,6 +375,20 @@ long RunTicks(const Loop& a, long* ring_pos, bool* flagged_out) {
   long pos = *ring_pos;
   // a trace plane's row at tick k, or (kReduce) the tick's own row, overwritten each tick
   auto plane = [&](long p, long k) { return reduce ? a.tick_planes + p * n : rec + (p * ticks + k) * n; };
+  // out = base + the noise of tick k: drawn here (draws), or read from the caller's noise array
+  auto add_noise = [&](double* out, const double* base, const double* noise, bitgen_t* const* gens,
+                       const double* sd, long k) {
+    if (a.draw) {
+      for (long i = lo; i < hi; ++i) out[i] = base[i] + random_standard_normal(gens[i]) * sd[i];
+      return;
+    }
+    const double* row = noise + (k - a.noise_base) * nk;
+    if (ni == 1) {
+      for (long i = lo; i < hi; ++i) out[i] = base[i] + row[i];
+    } else {
+      for (long i = lo; i < hi; ++i) out[i] = base[i] + row[i * ni];
+    }
+  };
   long k = a.k0;
   bool flagged = false;
   for (; k < a.k_end; ++k) {
@@ -384,14 +398,7 @@ long RunTicks(const Loop& a, long* ring_pos, bool* flagged_out) {
       std::memcpy(plane(1, k) + lo, x + lo, sizeof(double) * (hi - lo));
     }
     if (!reduce) std::memcpy(plane(7, k) + lo, observed + lo, sizeof(double) * (hi - lo));
-    const double* nf = a.draw ? nullptr : noise_f + (k - a.noise_base) * nk;
-    if (a.draw) {
-      for (long i = lo; i < hi; ++i) w[i] = f[i] + random_standard_normal(a.gen_f[i]) * a.sd_f[i];
-    } else if (ni == 1) {
-      for (long i = lo; i < hi; ++i) w[i] = f[i] + nf[i];
-    } else {
-      for (long i = lo; i < hi; ++i) w[i] = f[i] + nf[i * ni];
-    }
+    add_noise(w, f, noise_f, a.gen_f, a.sd_f, k);
     conv_f.Apply(w, lo, hi);
     if (lag > 0) {
       double* slot = ring + pos * n;
@@ -404,14 +411,7 @@ long RunTicks(const Loop& a, long* ring_pos, bool* flagged_out) {
     }
     if (!reduce) std::memcpy(plane(4, k) + lo, w + lo, sizeof(double) * (hi - lo));
     double* z1m = plane(5, k);
-    const double* nxk = a.draw ? nullptr : noise_x + (k - a.noise_base) * nk;
-    if (a.draw) {
-      for (long i = lo; i < hi; ++i) z1m[i] = x[i] + random_standard_normal(a.gen_x[i]) * a.sd_x[i];
-    } else if (ni == 1) {
-      for (long i = lo; i < hi; ++i) z1m[i] = x[i] + nxk[i];
-    } else {
-      for (long i = lo; i < hi; ++i) z1m[i] = x[i] + nxk[i * ni];
-    }
+    add_noise(z1m, x, noise_x, a.gen_x, a.sd_x, k);
     conv_z1.Apply(z1m, lo, hi);
     // 3 the numerical substructure, its A/D
     {
