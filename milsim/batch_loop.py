@@ -511,18 +511,6 @@ def _sensor_address(rig: Rig, name: str) -> int:
     return int(rig.model.sensor_adr[sid])
 
 
-def _kernel(required: bool = False):
-    """The compiled tick (:mod:`milsim.plugin._lockstep`), None if it is not built (``required``: raise then)."""
-    try:
-        from milsim.plugin import _lockstep
-    except ImportError as exc:
-        if required:
-            raise ValueError(f"compiled=True needs milsim.plugin._lockstep, not built here ({exc}); reinstall milsim "
-                             "(pip install -e .)") from exc
-        return None
-    return _lockstep
-
-
 def _compiled_spec(**arrays) -> dict:
     """The loop's arrays as :func:`milsim.plugin._lockstep.make` takes them (the same arrays, not copies, where
     the kernel writes or the Python checks read; constants converted to the kernel's types)."""
@@ -606,7 +594,7 @@ def run_lockstep(cases: Sequence[LockstepCase], *, nthread: int = 0, record: Seq
         If a rig diverges while settling.
     """
     cases = list(cases)
-    kernel = _kernel() if compiled is None else (_kernel(required=True) if compiled else None)
+    kernel = _plugin.extension("_lockstep", compiled)
     if not cases:
         return []
     n = len(cases)

@@ -115,19 +115,6 @@ TILE = 256
 LAST_LOOP: dict = {}
 
 
-def _kernel(required: bool = False):
-    """The compiled loop (:mod:`milsim.plugin._rths`), None if it is not built (``required``: raise then)."""
-    try:
-        from milsim.plugin import _rths
-    except ImportError as exc:
-        if required:
-            raise ValueError(f"compiled=True needs milsim.plugin._rths, not built here ({exc}); reinstall milsim "
-                             f"(pip install -e .)") from None
-        return None
-    return _rths
-
-
-
 #: What :func:`simulate_many` returns: every run's traces (:class:`milsim.rths.RTHSResult`), or only its
 #: criteria (:class:`RunMetrics`; the compiled loop reduces each run as it goes, no trace is kept).
 OUTPUTS = ("traces", "metrics")
@@ -608,7 +595,9 @@ def simulate_many(controllers: Sequence, plants: Sequence, config, seeds: Sequen
             raise ValueError(f"run {i} ({c.name}): {reason}")
         if abs(c.tick - tick) > 1e-12 * tick:
             raise ValueError(f"run {i} ({c.name}): discretised at {1 / c.tick:g} Hz, the runs at {config.rate:g} Hz")
-    kernel = _kernel() if compiled is None else (_kernel(required=True) if compiled else None)
+    from milsim.plugin import extension
+
+    kernel = extension("_rths", compiled)
     case = rths.load_building_case(config.case)
     record = ground_motion if ground_motion is not None else rths.load_ground_motion(
         config.ground_motion, config.scale, config.start, config.duration)

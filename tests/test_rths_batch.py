@@ -173,16 +173,9 @@ def test_compiled_loop_options(monkeypatch):
     config = rths.SimulationConfig(duration=0.5)
     with pytest.raises(ValueError, match=r"threads must be an integer >= 1, got 0"):
         simulate_many([rths.sample_controller()], [rths.PlantParameters()], config, [0], threads=0)
-    import builtins
+    import sys
 
-    real_import = builtins.__import__
-
-    def no_kernel(name, *args, **kwargs):
-        if name == "milsim.plugin" and args and args[2] and "_rths" in args[2]:
-            raise ImportError("not built")
-        return real_import(name, *args, **kwargs)
-
-    monkeypatch.setattr(builtins, "__import__", no_kernel)
+    monkeypatch.setitem(sys.modules, "milsim.plugin._rths", None)  # as if not built: its import fails
     with pytest.raises(ValueError, match=r"compiled=True needs milsim.plugin._rths, not built here"):
         simulate_many([rths.sample_controller()], [rths.PlantParameters()], config, [0], compiled=True)
     # without the kernel the default is the numpy loop, with the same results

@@ -52,6 +52,23 @@ def load() -> None:
             _handle = ctypes.CDLL(library_path(), mode=ctypes.RTLD_GLOBAL)
 
 
+def extension(name: str, compiled: bool | None = None):
+    """The compiled loop extension ``milsim.plugin.<name>`` (``_rths``, ``_lockstep``) as a loop's ``compiled``
+    option asks for it: True, the module (a ValueError if it is not built); False, None (the numpy path);
+    None, the module where it is built, else None."""
+    import importlib
+
+    if compiled is not None and not compiled:
+        return None
+    try:
+        return importlib.import_module(f"{__name__}.{name}")
+    except ImportError as exc:
+        if compiled:
+            raise ValueError(f"compiled=True needs {__name__}.{name}, not built here ({exc}); reinstall milsim "
+                             "(pip install -e .)") from None
+        return None
+
+
 def _introspect() -> tuple[tuple[str, ...], dict[str, float], dict[str, str]]:
     load()
     lib = _handle

@@ -201,14 +201,15 @@ class LockstepRunner:
         from dataclasses import replace
 
         from milsim import rths
-        from milsim.rths_batch import _kernel, refusal, simulate_many
+        from milsim.plugin import extension
+        from milsim.rths_batch import refusal, simulate_many
 
         adapter = adapter_for(spec.experiment, self.resolve, self.workdir)
         rows: dict[int, dict] = {}
         groups: dict[tuple, list] = {}
         fewest = self.min_plants
         if fewest is None:
-            fewest = RTHS_MIN_BATCH if _kernel() is not None else RTHS_MIN_BATCH_NUMPY
+            fewest = RTHS_MIN_BATCH if extension("_rths") is not None else RTHS_MIN_BATCH_NUMPY
         for index in cases:
             start = time.perf_counter()
             columns, overrides = spec.case(index)
