@@ -243,13 +243,8 @@ class LockstepRunner:
                     if result.completed and result.criteria is None:  # criteria undefined: the default path says why
                         rows[index] = case_row(spec, adapter, index)
                         continue
-                    # RTHSAdapter.outcome's row, from the reduced criteria
-                    if result.completed:
-                        status, metrics = "completed", {"controller_label": label,
-                                                        **scalar_metrics(result.criteria.as_dict())}
-                    else:
-                        status, metrics = f"aborted: {result.reason}", {"controller_label": label}
-                    rows[index] = _row(columns, status, result.completed, prepare_s + share, metrics)
+                    out = adapter.outcome(label, result, result.criteria)
+                    rows[index] = _row(columns, out.status, out.completed, prepare_s + share, out.metrics)
         return [rows[i] for i in cases]
 
 

@@ -454,13 +454,14 @@ class RTHSAdapter(Adapter):
         return label, factory, plant, sim, record, reference
 
     @staticmethod
-    def outcome(label: str, result) -> Outcome:
-        """The row's status and metrics of a finished run (J1-J9 when it completed)."""
+    def outcome(label: str, result, criteria=None) -> Outcome:
+        """The row's status and metrics of a finished run (J1-J9 when it completed): ``criteria`` when given
+        (the reduced loop's, :class:`milsim.rths_batch.RunMetrics`), else those of the run's traces."""
         from milsim import rths
 
         if not result.completed:
             return Outcome(f"aborted: {result.reason}", False, {"controller_label": label})
-        crit = rths.criteria(result)
+        crit = criteria if criteria is not None else rths.criteria(result)
         return Outcome("completed", True, {"controller_label": label, **scalar_metrics(crit.as_dict())})
 
     def _run(self, config, rest, recording) -> Outcome:
