@@ -31,8 +31,9 @@ stop here (the plant's own messages) and it goes on. Runs are independent, so ti
 Two outputs: ``output="traces"`` (every run's :class:`milsim.rths.RTHSResult`), and ``output="metrics"``,
 the sweep's path (:mod:`milsim.sweep.batch_runner`): the kernel reduces each run to what J1-J9 need as it goes
 (sums, peaks and J1's cross sums a block of ticks at a time; :func:`_reduced_criteria`), so no trace is
-kept, and each run's sensor noise is drawn 2048 ticks at a time in its tile's thread (the same streams as
-:func:`milsim.rths.simulate.sensor_noises`, bit for bit). Its J1, J3, J5, J8 and J9 equal those of the traces;
+kept, and the kernel draws each run's sensor noise a tick at a time in its tile's thread, with numpy's own
+normal generator on the run's Generators (the same streams as :func:`milsim.rths.simulate.sensor_noises`, bit
+for bit). Its J1, J3, J5, J8 and J9 equal those of the traces;
 J2, J4, J6 and J7 come from one pass of sums instead of numpy's two-pass standard deviation, within 1e-12
 relative (measured: 4e-15; ``tests/test_rths_batch.py`` checks them against ``rths.criteria`` of
 ``rths.simulate`` of each run alone). The setup discretises each distinct plant once (a sweep runs each
@@ -273,7 +274,8 @@ def _converters(r: _Runs) -> tuple:
 
 def _tiles(n: int, threads: int, run_tile) -> None:
     """``run_tile(lo, hi)`` over tiles of at most :data:`TILE` runs, on ``threads`` threads."""
-    size = min(TILE, -(-(-(-n // threads)) // 8) * 8)  # a multiple of 8 runs: each tile starts a cache line (_zeros)
+    share = -(-n // threads)  # runs a thread, rounded up
+    size = min(TILE, -(-share // 8) * 8)  # a multiple of 8 runs: each tile starts a cache line (_zeros)
     tiles = [(lo, min(lo + size, n)) for lo in range(0, n, size)]
     if threads == 1 or len(tiles) == 1:
         for lo, hi in tiles:
@@ -305,7 +307,7 @@ def _run_compiled(kernel, r: _Runs, noise, threads: int, reduce=None) -> dict | 
         # not zeroed: the loop writes every trace a result reads (up to each run's end); f and z1 it does not record
         rec = np.empty((8 + r.extras, ticks, n))
         extra_arrays = tuple(np.zeros(1) for _ in range(9))
-        mode, max_lag, xt1_extra = 0, 0, -1
+        mode, max_lag, xt1_extra, width = 0, 0, -1, 1
     else:
         reference, max_lag, xt1_extra = reduce
         rec = np.zeros(1)
@@ -333,8 +335,8 @@ def _run_compiled(kernel, r: _Runs, noise, threads: int, reduce=None) -> dict | 
         tile = slice(lo, hi)
         pos = 0
         # the traces' loop in one span; the reduced one in blocks of J1_BLOCK ticks (J1's cross sums a block)
-        width = extra_arrays[7].shape[0] if reduce is not None else ticks
-        spans = [(k, min(k + width, ticks)) for k in range(0, ticks, width)] if ticks else []
+        span = width if reduce is not None else ticks
+        spans = [(k, min(k + span, ticks)) for k in range(0, ticks, span)] if ticks else []
         # the noise of run i at tick k: [k * k_stride + i * i_stride]; a row (n,) is every tick's
         strides = (0 if noise[0].ndim == 1 else n, 1)
         arrays = (*fixed, *noise, *middle, *extra_arrays)
@@ -343,11 +345,11 @@ def _run_compiled(kernel, r: _Runs, noise, threads: int, reduce=None) -> dict | 
             while k < end:
                 k, pos = kernel.run(k, ticks, n, lo, hi, kbanks, arrays, converters,
                                     (*settings[:2], pos, *settings[3:], end, 0, *strides, max_lag,
-                                     xt1_extra, start, width if reduce is not None else 1), draws)
+                                     xt1_extra, start, width), draws)
                 if k >= end:
                     if reduce is not None:  # J1's cross sums of the block's ticks
-                        kernel.correlate(extra_arrays[7], extra_arrays[8], cross, n, lo, hi, extra_arrays[7].shape[0],
-                                         end - start, max_lag)
+                        kernel.correlate(extra_arrays[7], extra_arrays[8], cross, n, lo, hi, width, end - start,
+                                         max_lag)
                     break
                 z1c = rec[3, k] if reduce is None else extra_arrays[0][3]
                 if not _stop_runs(k, z1c, x, f_act, r.limit, r.capacity, r.faults, active, r.reasons, r.ends, tile):
