@@ -26,6 +26,7 @@ H-infinity design under 5 s; 20 starts over 20 plants under 30 s.
 
 from __future__ import annotations
 
+import functools
 import json
 import tempfile
 import time
@@ -94,16 +95,15 @@ def bench_rig(repeats: int = 3) -> dict:
 RECORDING_REPEATS = 10
 
 
+@functools.cache
 def _timed_recording_class():
     """A :class:`milsim.recording.Recording` that adds up the wall time the caller spends inside its methods
     (``busy_s``: opening, every send, the layout, closing and waiting for the file's flush), the part of a
     recording's cost that is measured directly rather than as the difference of two runs."""
-    import functools as _functools
-
     from milsim.recording import Recording
 
     def timed(method):
-        @_functools.wraps(method)
+        @functools.wraps(method)
         def wrapper(self, *args, **kwargs):
             if getattr(self, "_in_call", False):  # a method calling another: counted once, outermost
                 return method(self, *args, **kwargs)
@@ -121,13 +121,7 @@ def _timed_recording_class():
 
 
 def _TimedRecording(*args, **kwargs):
-    global _TIMED
-    if _TIMED is None:
-        _TIMED = _timed_recording_class()
-    return _TIMED(*args, **kwargs)
-
-
-_TIMED = None
+    return _timed_recording_class()(*args, **kwargs)
 
 
 def bench_chirp(compensator: str = "hinf-rig", repeats: int = 3) -> dict:
