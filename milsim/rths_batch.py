@@ -337,14 +337,14 @@ def _run_compiled(kernel, r: _Runs, noise, threads: int, reduce=None) -> dict | 
         # the traces' loop in one span; the reduced one in blocks of J1_BLOCK ticks (J1's cross sums a block)
         span = width if reduce is not None else ticks
         spans = [(k, min(k + span, ticks)) for k in range(0, ticks, span)] if ticks else []
-        # the noise of run i at tick k: [k * k_stride + i * i_stride]; a row (n,) is every tick's
-        strides = (0 if noise[0].ndim == 1 else n, 1)
+        # the noise of run i at tick k: [k * stride + i]; a row (n,) is every tick's
+        stride = 0 if noise[0].ndim == 1 else n
         arrays = (*fixed, *noise, *middle, *extra_arrays)
         for start, end in spans:
             k = start
             while k < end:
                 k, pos = kernel.run(k, ticks, n, lo, hi, kbanks, arrays, converters,
-                                    (*settings[:2], pos, *settings[3:], end, 0, *strides, max_lag,
+                                    (*settings[:2], pos, *settings[3:], end, stride, max_lag,
                                      xt1_extra, start, width), draws)
                 if k >= end:
                     if reduce is not None:  # J1's cross sums of the block's ticks

@@ -274,7 +274,7 @@ struct Loop {
   const Bank *numerical, *prefilter, *pi, *plant;
   const Convert *conv_f, *conv_z1, *conv_z1d, *conv_z1c, *inner_da, *inner_ad;
   const double *z0, *noise_x, *noise_f, *ke, *ce, *me;
-  long noise_base, noise_k_stride, noise_i_stride;  // noise of run i at tick k: [(k - base) * k_stride + i * i_stride]
+  long noise_stride;  // noise of run i at tick k: [k * noise_stride + i] (n: (ticks, n) arrays; 0: one row)
   // or (draw) drawn a tick at a time: run i's bit generators and RMS values (the module comment)
   bool draw;
   bitgen_t* const* gen_x;
@@ -368,7 +368,6 @@ long RunTicks(const Loop& a, long* ring_pos, bool* flagged_out) {
   const double *z0 = a.z0, *noise_x = a.noise_x, *noise_f = a.noise_f, *ke = a.ke, *ce = a.ce, *me = a.me;
   double *rec = a.rec, *x = a.x, *f = a.f, *f_act = a.f_act, *dx = a.dx, *observed = a.observed, *peak = a.peak;
   double *ring = a.ring, *w = a.w, *x_old = a.x_old;
-  const long nk = a.noise_k_stride, ni = a.noise_i_stride;
   const bool exact_rate = PowerOfTwo(tick);
   const bool reduce = mode == kReduce;
   const double rate = 1.0 / tick;
@@ -382,12 +381,8 @@ long RunTicks(const Loop& a, long* ring_pos, bool* flagged_out) {
       for (long i = lo; i < hi; ++i) out[i] = base[i] + random_standard_normal(gens[i]) * sd[i];
       return;
     }
-    const double* row = noise + (k - a.noise_base) * nk;
-    if (ni == 1) {
-      for (long i = lo; i < hi; ++i) out[i] = base[i] + row[i];
-    } else {
-      for (long i = lo; i < hi; ++i) out[i] = base[i] + row[i * ni];
-    }
+    const double* row = noise + k * a.noise_stride;
+    for (long i = lo; i < hi; ++i) out[i] = base[i] + row[i];
   };
   long k = a.k0;
   bool flagged = false;
@@ -490,7 +485,7 @@ long RunTicks(const Loop& a, long* ring_pos, bool* flagged_out) {
 // (runs are independent; a tile of runs keeps its blocks' coefficients in the first-level cache), from tick k0
 // to k_end
 //   banks: (numerical, prefilter, pi, plant), each (c, v, out, cols, ncols, nx, nu, ny)
-//   arrays: (z0 (ticks,), noise_x, noise_f (run i at tick k: [(k - noise_base) * k_stride + i * i_stride]),
+//   arrays: (z0 (ticks,), noise_x, noise_f (run i at tick k: [k * noise_stride + i]),
 //            rec (8 + extras, ticks, n; any size under kReduce), x, f, f_act, dx, observed, peak, ke, ce, me
 //            (n each), ring (max(lag, 1), n), scratch (2, n),
 //            then under kReduce only (any size otherwise): tick planes (8, n), reference (ticks, 3), sums (12, n),
@@ -498,7 +493,7 @@ long RunTicks(const Loop& a, long* ring_pos, bool* flagged_out) {
 //            r_block (L + width, n))
 //   converters: (f, z1, z1d, z1c, inner_da, inner_ad), each (on, limit, quantum)
 //   settings: (tick, lag_f, ring_pos, derivative, demand_limit, x_limit, capacity, extras, mode, k_end,
-//              noise_base, noise_k_stride, noise_i_stride, L, xt1_extra, block_start, block_width)
+//              noise_stride, L, xt1_extra, block_start, block_width)
 //   draws (optional, kReduce only): None, or (bit generators of x (n capsules), of f (n), RMS of x (n,), of f (n,)):
 //            the noise drawn here (the module comment); noise_x and noise_f are then not read (any size)
 PyObject* Run(PyObject* self, PyObject* args) {
@@ -509,11 +504,11 @@ PyObject* Run(PyObject* self, PyObject* args) {
                         &arrays, &PyTuple_Type, &converters, &PyTuple_Type, &settings, &draws))
     return nullptr;
   double tick, demand_limit, x_limit, capacity;
-  long lag, pos, extras, k_end, noise_base, noise_k_stride, noise_i_stride, max_lag, xt1_extra, block_start,
+  long lag, pos, extras, k_end, noise_stride, max_lag, xt1_extra, block_start,
       block_width;
   int derivative, mode;
-  if (!PyArg_ParseTuple(settings, "dllpdddlillllllll", &tick, &lag, &pos, &derivative, &demand_limit, &x_limit,
-                        &capacity, &extras, &mode, &k_end, &noise_base, &noise_k_stride, &noise_i_stride, &max_lag,
+  if (!PyArg_ParseTuple(settings, "dllpdddlillllll", &tick, &lag, &pos, &derivative, &demand_limit, &x_limit,
+                        &capacity, &extras, &mode, &k_end, &noise_stride, &max_lag,
                         &xt1_extra, &block_start, &block_width))
     return nullptr;
   if (n < 1 || ticks < 0 || k0 < 0 || k0 > k_end || k_end > ticks || lo < 0 || hi > n || lo >= hi) {
@@ -530,9 +525,8 @@ PyObject* Run(PyObject* self, PyObject* args) {
     PyErr_Format(PyExc_ValueError, "run: mode must be 0 (traces), 1 (all traces) or 2 (reduce), got %d", mode);
     return nullptr;
   }
-  if (noise_base < 0 || noise_base > k0 || noise_k_stride < 0 || noise_i_stride < 1) {
-    PyErr_Format(PyExc_ValueError, "run: 0 <= noise_base <= k0, noise_k_stride >= 0 and noise_i_stride >= 1, got "
-                 "%ld, %ld, %ld", noise_base, noise_k_stride, noise_i_stride);
+  if (noise_stride < 0) {
+    PyErr_Format(PyExc_ValueError, "run: noise_stride >= 0, got %ld", noise_stride);
     return nullptr;
   }
   if (mode == kReduce && (extras < 2 || max_lag < 0 || xt1_extra >= extras || max_lag >= ticks || block_start < 0 ||
@@ -599,7 +593,7 @@ PyObject* Run(PyObject* self, PyObject* args) {
   }
   // the noise read: the last tick of the call of the last run (none when drawn here)
   const Py_ssize_t noise_count =
-      (k_end > k0 && !draw) ? (k_end - 1 - noise_base) * noise_k_stride + (n - 1) * noise_i_stride + 1 : 0;
+      (k_end > k0 && !draw) ? (k_end - 1) * noise_stride + n : 0;
   double* z0 = buffers.Get<double>(item(0), ticks, "z0", "d");
   double* noise_x = z0 ? buffers.Get<double>(item(1), noise_count, "noise_x", "d", true) : nullptr;
   double* noise_f = noise_x ? buffers.Get<double>(item(2), noise_count, "noise_f", "d", true) : nullptr;
@@ -635,7 +629,7 @@ PyObject* Run(PyObject* self, PyObject* args) {
 
   Loop loop{k0, k_end, ticks, n, lo, hi, lag, extras, derivative, mode, tick, demand_limit, x_limit, capacity,
             &numerical, &prefilter, &pi, &plant, &conv_f, &conv_z1, &conv_z1d, &conv_z1c, &inner_da, &inner_ad,
-            z0, noise_x, noise_f, ke, ce, me, noise_base, noise_k_stride, noise_i_stride, draw,
+            z0, noise_x, noise_f, ke, ce, me, noise_stride, draw,
             gens.data(), gens.data() + (draw ? n : 0), sd_x, sd_f,
             rec, x, f, f_act, dx, observed, peak, ring, w, x_old,
             reduced[0], reduced[1], reduced[2], reduced[3], reduced[4], reduced[5], reduced[6], max_lag, xt1_extra,
