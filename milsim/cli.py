@@ -94,7 +94,8 @@ def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     import os
 
-    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # BLAS threads (module docstring); no effect once numpy is loaded
+    # BLAS threads (module docstring); no effect once numpy is loaded
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     parser = build_parser(_command(argv))
     args, extra = parser.parse_known_args(argv)
     if not getattr(args, "func", None):
