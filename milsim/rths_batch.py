@@ -42,7 +42,7 @@ code) unless a run faults and its message is wanted.
 
 Speed (issue 13's target: 5000 plant-seconds per wall second for the sweep, setup included; ``milsim bench
 --only linear-plants``, 256 perturbed plants, 10 s of El Centro, each configuration in a fresh process, the
-sweep's path the fastest of 5 calls): 3489-5855 on two threads in nine runs (5000 in three), the host varying
+sweep's path the fastest of 5 calls): 3489-5855 on two threads in eleven runs (5000 in four), the host varying
 the kernel's speed by 1.6x within minutes. Where one thread's time goes: the kernel's tick loop with its noise draws about
 0.58 s (the draws, numpy's own normals at 12-15 ns each, about 0.25 s), J1's correlation 0.07 s, the setup
 0.06 s. The setup's matrix exponentials (three a plant, 6x6 to 8x8) run with scipy's OpenBLAS on one thread
