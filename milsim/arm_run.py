@@ -202,10 +202,20 @@ def run_test(name: str, rig: Rig, compensator: Stepper, numerical: SpringDamper,
     """
     z0 = np.asarray(z0, dtype=float)
     watch = default_monitors(rig, numerical, reference_mass) if monitors is None else monitors
-    blocks = {} if stream is None else {"on_block": stream, "block_ticks": stream.block_ticks}
+    blocks, reference = {}, None
+    if stream is not None:
+        blocks = {"on_block": stream, "block_ticks": stream.block_ticks}
+        # z1_ref does not depend on the loop: computed before it, so that the stream sends z1_ref and e with
+        # each block (the file writer encodes them while the loop runs, not after it); a reference that
+        # cannot be computed is left to evaluate_run, which records the run as failed and says why
+        try:
+            reference = ideal_reference(numerical, z0, reference_mass, rig.tick)
+        except ValueError:
+            reference = None
+        stream.reference = reference
     result = run_loop(rig, numerical.discretise(rig.tick).stepper(), compensator, z0, n, loop, monitors=watch,
                       **blocks)
-    run = evaluate_run(name, result, numerical, z0, reference_mass, rig.tick)
+    run = evaluate_run(name, result, numerical, z0, reference_mass, rig.tick, reference=reference)
     warned = monitor_warnings(watch)
     if warned:
         run.metrics["monitor_warnings"] = warned
@@ -323,16 +333,17 @@ def chirp_end(chirp: Chirp) -> float:
     return high
 
 
-#: The recorded traces: signal -> (unit, factor from SI), in the order sent; z1_ref and e are computed after
-#: the loop, the others are the loop's own (:class:`TraceStream` streams those).
+#: The recorded traces: signal -> (unit, factor from SI), in the order sent; z1_ref and e come from the ideal
+#: reference (:func:`ideal_reference`, which :func:`run_test` computes before a streamed loop, so that
+#: :class:`TraceStream` sends them with the loop's own traces), the others are the loop's own.
 TRACES = {"z0": ("mm", 1e3), "z1d": ("mm", 1e3), "z1c": ("mm", 1e3), "z1": ("mm", 1e3), "z1_ref": ("mm", 1e3),
           "e": ("mm", 1e3), "f": ("N", 1.0), "n": ("N", 1.0), "u": ("-", 1.0), "P1": ("bar", 1e-5),
           "P2": ("bar", 1e-5)}
 #: The traces the loop itself records (the others are computed after it).
 LOOP_TRACES = ("z0", "z1d", "z1c", "z1", "f", "n", "u", "P1", "P2")
 #: Simulated time [s] of a streamed block (our choice: a send costs 0.1-0.2 ms of the loop's thread besides its
-#: rows, so blocks of 8 s keep the 31 s chirp's 9 traces at 36 sends; the file writer is left with the last
-#: block, about 5 ms of its work, which it does while the reference and metrics are computed).
+#: rows, so blocks of 8 s keep the 31 s chirp's 11 traces at 44 sends; the file writer is left with the last
+#: block, about 8 ms of its work, which it does while the metrics and delay margins are computed).
 STREAM_BLOCK_S = 8.0
 
 
@@ -344,7 +355,8 @@ def _trace_style(key: str, prefix: str, index: int) -> tuple[str, tuple[int, ...
 
 
 class TraceStream:
-    """The loop's own traces (:data:`LOOP_TRACES`) sent to a recording while the loop runs, in blocks of
+    """The loop's own traces (:data:`LOOP_TRACES`), and z1_ref and e when the reference is known before the
+    loop (:attr:`reference`, set by :func:`run_test`), sent to a recording while the loop runs, in blocks of
     :data:`STREAM_BLOCK_S`: the loop's ``on_block`` callback (:func:`milsim.loop.run_loop`), handed to
     :func:`run_test` as ``stream``, then to :func:`record_run` as ``streamed``, which sends the rest.
 
@@ -372,6 +384,9 @@ class TraceStream:
         self.block_ticks = max(1, int(round(block_s / tick)))
         #: the traces sent so far (their styles are logged with their first block)
         self.sent: set[str] = set()
+        #: z1_ref [m] over the whole input, when known before the loop (:func:`run_test` sets it): z1_ref and
+        #: e = z1_ref - z1 are then sent with each block too
+        self.reference: np.ndarray | None = None
         #: ticks sent
         self.ticks = 0
 
@@ -384,16 +399,18 @@ class TraceStream:
     def __call__(self, signals, start: int, stop: int) -> None:
         with _held_interrupt():
             t = np.arange(start, stop) * self.tick  # the loop's t_k = k T, the same products
-            for key in LOOP_TRACES:
-                if key not in signals:
-                    continue
+            parts = {key: signals[key][start:stop] for key in LOOP_TRACES if key in signals}
+            if self.reference is not None and "z1" in parts:
+                # record_run's z1_ref[:ticks] and z1_ref - z1, a block at a time: the same bits
+                parts["z1_ref"] = self.reference[start:stop]
+                parts["e"] = parts["z1_ref"] - parts["z1"]
+            for key, part in parts.items():
                 entity = f"{self.prefix}signals/{key}"
                 if key not in self.sent:
                     label, colour = _trace_style(key, self.prefix, self.index)
                     self.recording.series_style(entity, label=label, series_color=colour)
                     self.sent.add(key)
                 factor = TRACES[key][1]
-                part = signals[key][start:stop]
                 self.recording.append_scalars(entity, t, part * factor if factor != 1.0 else part)
             self.ticks = stop
 

@@ -81,7 +81,8 @@ def test_streamed_traces_equal_the_loops_arrays(tmp_path, characterised_arm):
     assert run.completed and run.loop.ticks == 3000
     # four whole blocks of 700 ticks while the loop ran, then the last 200 ticks after it
     assert stream.blocks == [(0, 700), (700, 1400), (1400, 2100), (2100, 2800), (2800, 3000)]
-    assert stream.sent == set(LOOP_TRACES)
+    # the loop's traces, and z1_ref and e of the reference run_test computed before the loop
+    assert stream.sent == set(LOOP_TRACES) | {"z1_ref", "e"}
     check_traces(tmp_path / "done.rrd", run)
 
 
@@ -92,6 +93,7 @@ def test_an_aborted_run_keeps_every_streamed_tick_up_to_its_stop(tmp_path, chara
     assert not run.completed and run.loop.reason == "stopped by the test"
     assert run.loop.ticks == 1634  # the stopping tick is recorded
     assert stream.blocks == [(0, 700), (700, 1400), (1400, 1634)]
+    assert stream.sent == set(LOOP_TRACES) | {"z1_ref", "e"}
     check_traces(tmp_path / "aborted.rrd", run)
 
 
@@ -164,3 +166,22 @@ def test_block_ticks_must_be_a_positive_integer(characterised_arm):
 
 def test_a_run_without_a_recording_does_not_stream():
     assert TraceStream.of(NullRecording("x.rrd"), 1e-3) is None
+
+
+def test_a_reference_that_cannot_be_computed_is_recorded_after_the_loop(tmp_path, characterised_arm, monkeypatch):
+    """run_test computes z1_ref before a streamed loop; when that fails the stream sends only the loop's traces
+    and the run is recorded as evaluate_run records it (failed, its reason given, z1_ref and e NaN)."""
+    import milsim.arm_run as arm_run
+
+    def singular(*args, **kwargs):
+        raise ValueError("the reference is singular (test)")
+
+    monkeypatch.setattr(arm_run, "ideal_reference", singular)
+    rig = characterised_arm.rig()
+    run, stream = recorded_run(tmp_path / "failed.rrd", rig, characterised_arm.characterisation.equivalent_mass)
+    assert run.status == "failed: the reference is singular (test)"
+    assert stream.sent == set(LOOP_TRACES)
+    assert np.isnan(run.z1_ref).all() and run.z1_ref.size == run.loop.ticks
+    traces = read_scalars(tmp_path / "failed.rrd")
+    assert np.isnan(traces["signals/z1_ref"].values).all() and np.isnan(traces["signals/e"].values).all()
+    assert np.array_equal(traces["signals/z1"].values, run.loop.signals["z1"] * 1e3)
