@@ -229,7 +229,7 @@ DELAY_MARGIN_COLUMN = "delay margin (ms)"
 
 def delay_margins(config: ChirpConfig, names, char, options: dict) -> tuple[dict, str]:
     """Each compensator's delay margin [ms] (:func:`milsim.stability.rig_delay_margin`): the linear MiL loop of
-    the rig (its identified A(s), or the thesis's (5.15) when this run did not identify it, and its measured
+    the rig (its identified A(s), or the thesis's (5.15) for a characterisation without one, and its measured
     Meq), the numerical part's C, K, the compensator's own discrete block, the run's tick and delays. An
     adaptive compensator (no discrete block) is ``"n/a (adaptive)"``, a rejected one ``"n/a (rejected)"``;
     another integration scheme or rate of the numerical part than its ZOH at the tick ``"n/a (numerical part)"``.
@@ -320,8 +320,10 @@ def run(config: ChirpConfig, recording: Recording) -> ExperimentResult:
     base = rig_of(config, recording.path.parent.parent)
     names = list(config.compensator_names)
     needs_identified = any(variant(n)[0] == "identified-inverse" for n in names)
-    char = characterise(base, identify=needs_identified,
-                        cache_dir=recording.path.parent.parent / "characterisation")
+    # A(s) is identified for every run, not only for identified-inverse: the delay margins come from it, so a
+    # compensator's margin does not depend on which others ran beside it (the thesis's (5.15) gave hinf-rig
+    # 78.7 ms alone against 80.1 ms in a compare run); measured once, then read from the cache
+    char = characterise(base, identify=True, cache_dir=recording.path.parent.parent / "characterisation")
     reference_mass = config.reference_mass or char.equivalent_mass
     rig = Rig(base.with_(calibration=char.calibration))
     options: dict[str, dict] = {}

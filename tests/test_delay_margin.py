@@ -290,3 +290,31 @@ def test_cli_discrete_and_adaptive_compensators(tmp_path, capsys):
     assert "n/a (no continuous C(s))" in out and f"{m.margin * 1e3:.4g}" in out and "verdict" not in out
     assert cli.main(["analyse", "stability", "--delay-margin", "--compensator", "ats", "--out", str(tmp_path)]) == 0
     assert "n/a (adaptive)" in capsys.readouterr().out
+
+
+@pytest.mark.slow
+def test_a_compensators_margin_does_not_depend_on_the_runs_beside_it(tmp_path, characterised_arm):
+    """`milsim run chirp` alone and in a set with identified-inverse (the one compensator that needs the
+    identified A(s) for its own design) give hinf-rig the same delay margin, from the rig's identified A(s):
+    once the single run used the thesis's (5.15) instead, 78.7 against 80.1 ms."""
+    import json
+
+    from milsim.cli import main
+
+    # the session's calibration and Meq in the run's cache, without the A(s): as a rig characterised by an
+    # experiment that does not identify it (calibration, equivalent-mass) leaves its entry
+    out = characterised_arm.seed(tmp_path)
+    entry = out / "characterisation" / f"{characterised_arm.characterisation.key}.json"
+    data = json.loads(entry.read_text())
+    data["identified_A"] = None
+    entry.write_text(json.dumps(data))
+    short = ["--duration", "0.5", "--out", str(out)]
+    assert main(["run", "chirp", "--compensator", "hinf-rig", *short]) == 0
+    alone = json.loads((out / "chirp" / "results.json").read_text())["results"]
+    assert main(["run", "chirp", "--compare", "--compare-set", "hinf-rig,identified-inverse", *short]) in (0, 1)
+    beside = json.loads((out / "chirp" / "results.json").read_text())["results"]
+    assert alone["delay_margin_loop"].startswith("sampled at the tick, the rig's identified A(s)")
+    assert beside["delay_margin_loop"] == alone["delay_margin_loop"]
+    margin = alone["delay_margins_ms"]["hinf-rig"]
+    assert isinstance(margin, float) and margin > 0
+    assert beside["delay_margins_ms"]["hinf-rig"] == margin
