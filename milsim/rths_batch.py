@@ -579,7 +579,8 @@ def simulate_many(controllers: Sequence, plants: Sequence, config, seeds: Sequen
     """
     from milsim import rths
     from milsim.rths import timing as timings
-    from milsim.rths.control_plant import exact_block
+    from milsim.rths.control_plant import exact_blocks
+    from milsim.rths.frame import numerical_substructures
     from milsim.rths.plant import DIVERGENCE_LIMIT
 
     n = len(controllers)
@@ -610,16 +611,15 @@ def simulate_many(controllers: Sequence, plants: Sequence, config, seeds: Sequen
     loop = timings.loop_config(config.timing, converter)
     inner = timings.inner_converters(config.timing, converter)
     force_mode = timings.force_sensing(config.timing)
-    # each distinct plant discretised once (a sweep runs every plant under several controllers)
-    plant_blocks: dict = {}
-    numerical_blocks: dict = {}
+    # each distinct plant discretised once (a sweep runs every plant under several controllers), all of them
+    # at once (exact_blocks, numerical_substructures: exact_block's and numerical_substructure's bits)
+    distinct_plants = list({(p.transfer, p.specimen): p for p in plants}.items())
+    specimens = list(dict.fromkeys(p.specimen for p in plants))
     with _OneBlasThread():
-        for p in plants:
-            if (p.transfer, p.specimen) not in plant_blocks:
-                plant_blocks[(p.transfer, p.specimen)] = exact_block(p, tick)
-            if p.specimen not in numerical_blocks:
-                numerical_blocks[p.specimen] = rths.numerical_substructure(case, p.specimen, tick,
-                                                                           discretisation=config.timing)
+        plant_blocks = dict(zip((key for key, _ in distinct_plants),
+                                exact_blocks([p for _, p in distinct_plants], tick)))
+        numerical_blocks = dict(zip(specimens, numerical_substructures(case, specimens, tick,
+                                                                       discretisation=config.timing)))
     numerical = [numerical_blocks[p.specimen] for p in plants]
     outputs = numerical[0].outputs
     # no prefilter: r = x_t, the static gain 1 (1.0 * x_t is x_t, bit for bit)

@@ -242,3 +242,29 @@ def test_reduced_metrics_options():
     got, = simulate_many([rths.sample_controller()], [rths.PlantParameters()], short, [0], compiled=True,
                          output="metrics")
     assert got.completed and got.criteria is None and got.error.startswith("run is too short for J1")
+
+
+@pytest.mark.parametrize("discretisation", ["reference", "milsim-zero-delay"])
+def test_the_setup_discretises_a_stack_of_plants_as_one_by_one(discretisation):
+    """simulate_many's setup samples every distinct plant at once (exact_blocks, numerical_substructures):
+    the matrices equal exact_block's and numerical_substructure's of each plant alone, bit for bit, for the
+    benchmark's perturbed trials (Silva et al. 2020, seed 2020) and the nominal plant."""
+    from milsim.rths.control_plant import exact_block, exact_blocks
+    from milsim.rths.frame import numerical_substructure, numerical_substructures
+
+    config = rths.SimulationConfig()
+    case = rths.load_building_case(config.case)
+    plants = [rths.PlantParameters(), *rths.perturbed_plants(40, 2020)]
+    pairs = [(exact_blocks(plants, config.tick), [exact_block(p, config.tick) for p in plants]),
+             (numerical_substructures(case, [p.specimen for p in plants], config.tick, discretisation),
+              [numerical_substructure(case, p.specimen, config.tick, discretisation) for p in plants])]
+    for stacked, alone in pairs:
+        assert len(stacked) == len(alone) == len(plants)
+        for got, want in zip(stacked, alone):
+            assert (got.inputs, got.outputs, got.name, got.method, got.dt) == (want.inputs, want.outputs, want.name,
+                                                                              want.method, want.dt)
+            for m in ("A", "B", "C", "D", "x0"):
+                assert np.array_equal(getattr(got, m), getattr(want, m)), (want.name, m)
+    assert exact_blocks([], config.tick) == [] and numerical_substructures(case, [], config.tick) == []
+    with pytest.raises(ValueError, match="discretisation must be one of reference, milsim-zero-delay"):
+        numerical_substructures(case, [plants[0].specimen], config.tick, "tustin")

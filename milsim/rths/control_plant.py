@@ -62,7 +62,7 @@ from milsim.physical import Observable
 from .plant import DIVERGENCE_LIMIT, PlantParameters
 
 __all__ = ["CAPACITY", "CAPACITY_MODES", "FORCE_SENSING", "SOLVERS", "SATURATION_WINDOW", "plant_matrices",
-           "exact_block", "ControlPlant"]
+           "exact_block", "exact_blocks", "ControlPlant"]
 
 #: The benchmark's actuator capacity [N]: ACTUATOR MODEL/Saturation (SID 928) of vRTHS_MDOF_SimRT_PI.slx and
 #: the (commented) check at the end of F4_evaluation_PI.m.
@@ -129,6 +129,27 @@ def exact_block(params: PlantParameters, tick: float, name: str = "control plant
     a, b = plant_matrices(params)
     ad, bd = _zoh(a, b[:, :1], float(tick))
     return _exact_block(ad, bd, float(tick), name)
+
+
+def exact_blocks(plants, tick: float, name: str = "control plant") -> list[DiscreteSS]:
+    """:func:`exact_block` of each of ``plants`` (PlantParameters), the same matrices bit for bit, with the
+    matrix exponentials and products formed over the whole stack at once (a sweep's setup discretises
+    hundreds of perturbed plants; ``tests/test_rths_batch.py`` checks the bits against :func:`exact_block`)."""
+    tick = float(tick)
+    if not plants:
+        return []
+    pairs = [plant_matrices(p) for p in plants]
+    n = pairs[0][0].shape[0]
+    block = np.zeros((len(pairs), n + 1, n + 1))
+    for i, (a, b) in enumerate(pairs):
+        block[i, :n, :n], block[i, :n, n:] = a, b[:, :1]
+    e = scipy.linalg.expm(block * tick)
+    ad, bd = e[:, :n, :n], e[:, :n, n:]
+    c = np.zeros((2, n))
+    c[0, 3], c[1, 2] = 1.0, 1.0
+    cad, cbd = c @ ad, c @ bd
+    return [DiscreteSS(ad[i], bd[i], cad[i], cbd[i], tick, ("u",), ("x", "F_act"), name=name,
+                       method="zoh, update-then-output") for i in range(len(pairs))]
 
 
 def _choice(label: str, value: str, allowed: tuple[str, ...]) -> str:

@@ -25,8 +25,8 @@ from milsim.lti import DiscreteSS
 from .data import TICK, BuildingCase
 from .plant import Specimen
 
-__all__ = ["reference_system", "numerical_substructure", "monolithic_reference", "frame_system", "foh_matrices",
-           "DISCRETISATIONS"]
+__all__ = ["reference_system", "numerical_substructure", "numerical_substructures", "monolithic_reference",
+           "frame_system", "foh_matrices", "DISCRETISATIONS"]
 
 #: The numerical substructure's two discretisations (module docstring).
 DISCRETISATIONS = ("reference", "milsim-zero-delay")
@@ -110,6 +110,46 @@ def numerical_substructure(case: BuildingCase, specimen: Specimen, tick: float =
                                 inputs=("ag", "f"), outputs=("x1", "x2", "x3"), name="numerical")
     return DiscreteSS(block.A, block.B, block.C @ block.A, block.C @ block.B, tick, block.inputs, block.outputs,
                       name="numerical", method="zoh, update-then-output")
+
+
+def numerical_substructures(case: BuildingCase, specimens, tick: float = TICK,
+                            discretisation: str = "reference") -> list[DiscreteSS]:
+    """:func:`numerical_substructure` of each of ``specimens``, the same matrices bit for bit. The
+    ``"reference"`` discretisation forms the frames' inverses, products and matrix exponentials over the
+    whole stack at once (a sweep's setup samples hundreds of perturbed specimens; ``tests/test_rths_batch.py``
+    checks the bits against :func:`numerical_substructure`); the other one samples them one by one."""
+    if discretisation not in DISCRETISATIONS:
+        raise ValueError(f"discretisation must be one of {', '.join(DISCRETISATIONS)}, got {discretisation!r}")
+    specimens = list(specimens)
+    if discretisation != "reference" or not specimens:
+        return [numerical_substructure(case, sp, tick, discretisation) for sp in specimens]
+    frames = [_frame_matrices(case, sp) for sp in specimens]
+    mn, cn, kn = (np.stack([f[j] for f in frames]) for j in range(3))
+    count, n = mn.shape[0], mn.shape[1]
+    minv = np.linalg.inv(mn)
+    # frame_system's A, B_ag and B_f of every specimen (its operations, on the stack)
+    a = np.zeros((count, 2 * n, 2 * n))
+    a[:, :n, n:] = np.eye(n)
+    a[:, n:, :n], a[:, n:, n:] = -minv @ kn, -minv @ cn
+    b_ag = -minv @ case.M @ np.ones(n)
+    b_f = -minv[:, :, 0]
+    c = np.hstack([np.eye(n), np.zeros((n, n))])
+    # foh_matrices of (A, B_ag) and of (A, B_f): one input each, so blocks of 2n + 2
+    size = 2 * n + 2
+    blocks = np.zeros((2, count, size, size))
+    for j, b in enumerate((b_ag, b_f)):
+        blocks[j, :, :2 * n, :2 * n] = a
+        blocks[j, :, n:2 * n, 2 * n] = b
+        blocks[j, :, 2 * n, 2 * n + 1] = 1.0
+    e = scipy.linalg.expm(blocks * tick)
+    phi, gamma, lam = e[0, :, :2 * n, :2 * n], e[0, :, :2 * n, 2 * n:2 * n + 1], e[0, :, :2 * n, 2 * n + 1:] / tick
+    gamma_z = e[1, :, :2 * n, 2 * n:2 * n + 1]
+    bd = np.concatenate([phi @ lam + gamma - lam, gamma_z], axis=2)
+    dd = np.concatenate([c @ lam, np.zeros((count, n, 1))], axis=2)
+    cd = np.vstack([c[:1], c])
+    dd = np.concatenate([dd[:, :1], dd], axis=1)
+    return [DiscreteSS(phi[i], bd[i], cd, dd[i], tick, ("ag", "f"), ("x_t", "x1", "x2", "x3"), name="numerical",
+                       method="foh on ag, zoh on f") for i in range(count)]
 
 
 def simulate_block(a, b, c, d, u: np.ndarray) -> np.ndarray:
