@@ -132,12 +132,15 @@ def bench_chirp(compensator: str = "hinf-rig", repeats: int = 3) -> dict:
     run (``chirp.run``: the rig's cached characterisation, the run, its delay margin, its table and summary)
     with a real :class:`milsim.recording.Recording` (its file, its layout, the traces streamed while the loop
     runs, closed and flushed; ``recording_busy_s`` the time spent inside its calls, its open and close
-    included, ``recording_busy_over_loop`` that over the loop's time, both within one run and so stable on a
-    machine whose speed drifts) against the same run with the
+    included, ``recording_busy_over_loop`` that over the paired loop's time, both within one run and so stable
+    on a machine whose speed drifts) against the same run with the
     :class:`milsim.sweep.cases.NullRecording` a sweep's case runs with, interleaved, best of ``repeats`` (at
     least :data:`RECORDING_REPEATS`) each:
     ``recording_wall_s`` their difference in wall time, ``recording_over_loop`` that over the loop's wall
-    time (target < 0.10), ``recording_cpu_s`` the difference in the process's CPU time (every thread:
+    time in the same pairs (target < 0.10; ``paired_loop_wall_s``, the best loop of the runs without a
+    recording, measured over the same minutes as the difference: on this VM the machine's speed drifts by
+    more than the recording costs between the loop figures measured first, ``loop_wall_s``, and the pairs;
+    ``recording_over_first_loop`` the difference over those), ``recording_cpu_s`` the difference in the process's CPU time (every thread:
     Rerun's file writer encodes on a thread of its own, so overlapping it with the loop moves its work to the
     other core rather than removing it), and ``recording_main_thread_cpu_s`` the part of it on the thread that
     runs the experiment (what the wall time cannot go below while another core is free)."""
@@ -169,6 +172,16 @@ def bench_chirp(compensator: str = "hinf-rig", repeats: int = 3) -> dict:
         rrd = out / "chirp" / "chirp.rrd"
 
         busy: list[float] = []
+        # the loop's own wall time within the runs without a recording (their run_one's loop: no stream), so
+        # that the recording's figure and the loop it is set against are measured over the same minutes
+        null_loops: list[float] = []
+        run_one = chirp.run_one
+
+        def timed_run_one(*args, **kwargs):
+            run = run_one(*args, **kwargs)
+            if kwargs.get("stream") is None and run.loop is not None:
+                null_loops.append(run.loop.wall_time)
+            return run
 
         def experiment(recorded: bool) -> tuple[float, float, float]:
             wall, cpu, main = time.perf_counter(), time.process_time(), time.thread_time()
@@ -186,14 +199,20 @@ def bench_chirp(compensator: str = "hinf-rig", repeats: int = 3) -> dict:
 
         experiment(True), experiment(False)  # warm: the first recording of a process opens Rerun's machinery
         timings = {True: [], False: []}
+        null_loops.clear()
         # the recording's figure is a difference of two runs of half a second, each varying by tens of ms on
         # a shared machine: the best of at least RECORDING_REPEATS pairs
-        for _ in range(max(repeats, RECORDING_REPEATS)):
-            for recorded in (False, True):
-                timings[recorded].append(experiment(recorded))
+        chirp.run_one = timed_run_one  # chirp.run calls the module's run_one
+        try:
+            for _ in range(max(repeats, RECORDING_REPEATS)):
+                for recorded in (False, True):
+                    timings[recorded].append(experiment(recorded))
+        finally:
+            chirp.run_one = run_one
     (null_wall, null_cpu, null_main), (real_wall, real_cpu, real_main) = (
         [min(x[i] for x in timings[k]) for i in range(3)] for k in (False, True))
     record_wall, record_cpu, record_main = real_wall - null_wall, real_cpu - null_cpu, real_main - null_main
+    paired_loop = min(null_loops)
     total = run_wall + record_wall
     sim = ticks * rig.tick
     return {"compensator": compensator, "simulated_s": sim, "wall_s": total, "real_time_factor": sim / total,
@@ -201,10 +220,12 @@ def bench_chirp(compensator: str = "hinf-rig", repeats: int = 3) -> dict:
             "experiment_wall_s": null_wall, "experiment_recorded_wall_s": real_wall,
             "recording_wall_s": record_wall, "recording_cpu_s": record_cpu,
             "recording_repeats": max(repeats, RECORDING_REPEATS),
-            "recording_busy_s": min(busy), "recording_busy_over_loop": min(busy) / loop_wall,
+            "recording_busy_s": min(busy), "recording_busy_over_loop": min(busy) / paired_loop,
             "recording_main_thread_cpu_s": record_main, "bare_mj_step_s": bare,
             "share_physics": bare / total, "share_loop_python": (total - bare - record_wall) / total,
-            "share_recording": record_wall / total, "recording_over_loop": record_wall / loop_wall,
+            "share_recording": record_wall / total, "paired_loop_wall_s": paired_loop,
+            "recording_over_loop": record_wall / paired_loop,
+            "recording_over_first_loop": record_wall / loop_wall,
             "recording_cpu_over_loop": record_cpu / loop_cpu,
             "ratio_to_bare_mj_step": total / bare, "loop_ratio_to_bare_mj_step": loop_wall / bare,
             "loop_cpu_ratio_to_bare_mj_step": loop_cpu / bare_cpu,
