@@ -42,10 +42,12 @@ code) unless a run faults and its message is wanted.
 
 Speed (issue 13's target: 5000 plant-seconds per wall second for the sweep, setup included; ``milsim bench
 --only linear-plants``, 256 perturbed plants, 10 s of El Centro, each configuration in a fresh process, the
-sweep's path the fastest of 5 calls): 3489-5855 on two threads in eleven runs (5000 in four), the host varying
-the kernel's speed by 1.6x within minutes. Where one thread's time goes: the kernel's tick loop with its noise draws about
-0.58 s (the draws, numpy's own normals at 12-15 ns each, about 0.25 s), J1's correlation 0.07 s, the setup
-0.06 s. The setup's matrix exponentials (three a plant, 6x6 to 8x8) run with scipy's OpenBLAS on one thread
+sweep's path the fastest of 5 calls): 3330-6832 on two threads in six runs (5000 in three), the host varying
+the machine's speed by up to 1.7x within seconds. Where one thread's time goes: the kernel's tick loop with its
+noise draws about 0.58 s (the draws, numpy's own normals at 12-15 ns each, about 0.25 s), J1's correlation
+0.07 s, the setup 30-38 ms: every distinct plant is sampled at once (:func:`milsim.rths.control_plant.exact_blocks`,
+:func:`milsim.rths.frame.numerical_substructures`, the same bits as one by one; 56-84 ms one at a time). The
+setup's matrix exponentials (three a plant, 6x6 to 8x8) run with scipy's OpenBLAS on one thread
 (:class:`_OneBlasThread`).
 
 Length: over 600 lines, because the numpy loop (the reference) and the compiled kernel's set-up are kept
