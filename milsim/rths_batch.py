@@ -42,7 +42,7 @@ code) unless a run faults and its message is wanted.
 
 Speed (issue 13's target: 5000 plant-seconds per wall second for the sweep, setup included; ``milsim bench
 --only linear-plants``, 256 perturbed plants, 10 s of El Centro, each configuration in a fresh process, the
-sweep's path the fastest of 5 calls): 3330-6832 on two threads in six runs (5000 in three), the host varying
+sweep's path the fastest of 5 calls): 3330-6832 on two threads in seven runs (5000 in four), the host varying
 the machine's speed by up to 1.7x within seconds. Where one thread's time goes: the kernel's tick loop with its
 noise draws about 0.58 s (the draws, numpy's own normals at 12-15 ns each, about 0.25 s), J1's correlation
 0.07 s, the setup 30-38 ms: every distinct plant is sampled at once (:func:`milsim.rths.control_plant.exact_blocks`,
