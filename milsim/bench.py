@@ -142,8 +142,9 @@ def bench_chirp(compensator: str = "hinf-rig", repeats: int = 3) -> dict:
     more than the recording costs between the loop figures measured first, ``loop_wall_s``, and the pairs;
     ``recording_over_first_loop`` the difference over those), ``recording_cpu_s`` the difference in the
     process's CPU time (every thread: Rerun's file writer encodes on a thread of its own, so overlapping it
-    with the loop moves its work to the other core rather than removing it), and ``recording_main_thread_cpu_s`` the part of it on the thread that
-    runs the experiment (what the wall time cannot go below while another core is free)."""
+    with the loop moves its work to the other core rather than removing it), and
+    ``recording_main_thread_cpu_s`` the part of it on the thread that runs the experiment (what the wall time
+    cannot go below while another core is free)."""
     import contextlib
     import sys
 
