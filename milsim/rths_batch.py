@@ -47,8 +47,8 @@ the machine's speed by up to 1.7x within seconds. Where one thread's time goes: 
 noise draws about 0.58 s (the draws, numpy's own normals at 12-15 ns each, about 0.25 s), J1's correlation
 0.07 s, the setup 30-38 ms: every distinct plant is sampled at once
 (:func:`milsim.rths.control_plant.exact_blocks`, :func:`milsim.rths.frame.numerical_substructures`, the same
-bits as one by one; 56-84 ms one at a time). The setup's matrix exponentials (three a plant, 6x6 to 8x8) run with scipy's OpenBLAS on one thread
-(:class:`_OneBlasThread`).
+bits as one by one; 56-84 ms one at a time). The setup's matrix exponentials (three a plant, 6x6 to 8x8)
+run with scipy's OpenBLAS on one thread (:class:`_OneBlasThread`).
 
 Length: over 600 lines, because the numpy loop (the reference) and the compiled kernel's set-up are kept
 side by side, with the reduced mode's sums (J1-J9 without traces) that the sweep's path uses beside the
