@@ -12,9 +12,10 @@ equivalent mass, in the experiments) on the same grid (:func:`milsim.substructur
 - :class:`ChirpTest`: the Ch. 5 chirp test (Sec. 5.3, 6.3), which the chirp and envelope-check experiments
   both run;
 - :func:`record_run`: a run's traces (mm, N, bar; labelled) and the arm in 3D;
-- :class:`TraceStream`: the loop's own traces sent to the recording in blocks while the loop runs, so that
-  Rerun's file writer encodes them on the other core while the loop steps (:func:`record_run` then sends
-  only what the loop does not know: z1_ref, e, the limits, the arm in 3D).
+- :class:`TraceStream`: the loop's own traces, with z1_ref and e, sent to the recording in blocks while the
+  loop runs, so that Rerun's file writer encodes them on the other core while the loop steps (:func:`run_test`
+  computes the reference before the loop; :func:`record_run` then sends only what the loop does not know: the
+  limits, the arm in 3D, and z1_ref and e when the reference could not be computed).
 
 The compensator is resolved by the caller (an experiment, from :mod:`milsim.compensators`) and handed over
 as its stepper; one the loop must refuse is reported with :meth:`ArmRun.rejected`.

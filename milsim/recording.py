@@ -24,9 +24,9 @@ Live viewing (Rerun's script conventions, beside the .rrd file): :func:`add_view
 Cost: what a recording costs is nearly all Rerun's own per-row work. A 30 s chirp at 1 kHz sends 11 traces of
 31 000 rows; Rerun 0.41 stores each row with a 16-byte row id, an 8-byte time and a 4-byte offset beside its
 8-byte value, and its file writer LZ4-compresses them on a thread of its own, 25-30 ms for the run. So that this
-work overlaps the run instead of being waited for at the end, the experiments stream the loop's own traces
-while the loop runs (:class:`milsim.arm_run.TraceStream`, in 8 s blocks: :meth:`append_scalars` after
-:meth:`series_style`), send what is computed after the loop before the work that does not need the recording
+work overlaps the run instead of being waited for at the end, the experiments stream the loop's own traces,
+z1_ref and e while the loop runs (:class:`milsim.arm_run.TraceStream`, in 8 s blocks: :meth:`append_scalars`
+after :meth:`series_style`), send what is computed after the loop before the work that does not need the recording
 (the delay margins), and hand the final layout to a thread of its own (``send_blueprint(..., final=True)``:
 serialising a layout is mostly Rerun's waits on its threads); :meth:`close` then only waits for the last of
 it. ``milsim bench --only chirp`` measures what the recording adds to the experiment's run
