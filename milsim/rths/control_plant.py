@@ -133,8 +133,8 @@ def exact_block(params: PlantParameters, tick: float, name: str = "control plant
 
 def exact_blocks(plants, tick: float, name: str = "control plant") -> list[DiscreteSS]:
     """:func:`exact_block` of each of ``plants`` (PlantParameters), the same matrices bit for bit, with the
-    matrix exponentials and products formed over the whole stack at once (a sweep's setup discretises
-    hundreds of perturbed plants; ``tests/test_rths_batch.py`` checks the bits against :func:`exact_block`)."""
+    matrix exponentials formed over the whole stack at once (a sweep's setup discretises hundreds of perturbed
+    plants; ``tests/test_rths_batch.py`` checks the bits against :func:`exact_block`)."""
     tick = float(tick)
     if not plants:
         return []
@@ -144,12 +144,7 @@ def exact_blocks(plants, tick: float, name: str = "control plant") -> list[Discr
     for i, (a, b) in enumerate(pairs):
         block[i, :n, :n], block[i, :n, n:] = a, b[:, :1]
     e = scipy.linalg.expm(block * tick)
-    ad, bd = e[:, :n, :n], e[:, :n, n:]
-    c = np.zeros((2, n))
-    c[0, 3], c[1, 2] = 1.0, 1.0
-    cad, cbd = c @ ad, c @ bd
-    return [DiscreteSS(ad[i], bd[i], cad[i], cbd[i], tick, ("u",), ("x", "F_act"), name=name,
-                       method="zoh, update-then-output") for i in range(len(pairs))]
+    return [_exact_block(e[i, :n, :n], e[i, :n, n:], tick, name) for i in range(len(pairs))]
 
 
 def _choice(label: str, value: str, allowed: tuple[str, ...]) -> str:

@@ -89,6 +89,13 @@ def _foh_block(a, b_foh, b_zoh, c, dt):
     return phi, np.hstack(bd), c, np.hstack(dd)
 
 
+def _reference_block(ad, bd, cd, dd, tick: float) -> DiscreteSS:
+    """The ``"reference"`` numerical substructure from its FOH-sampled (A, B) and its (C, D) with the x_t row
+    (floor 1, what the controller gets) above the floors' rows."""
+    return DiscreteSS(ad, bd, cd, dd, tick, ("ag", "f"), ("x_t", "x1", "x2", "x3"), name="numerical",
+                      method="foh on ag, zoh on f")
+
+
 def numerical_substructure(case: BuildingCase, specimen: Specimen, tick: float = TICK,
                            discretisation: str = "reference") -> DiscreteSS:
     """The numerical substructure (module docstring of :mod:`milsim.rths`), sampled at ``tick``.
@@ -104,8 +111,7 @@ def numerical_substructure(case: BuildingCase, specimen: Specimen, tick: float =
     a, b_ag, b_f, c = frame_system(case, specimen)
     if discretisation == "reference":
         ad, bd, cd, dd = _foh_block(a, b_ag, b_f, c, tick)
-        return DiscreteSS(ad, bd, np.vstack([cd[:1], cd]), np.vstack([dd[:1], dd]), tick, ("ag", "f"),
-                          ("x_t", "x1", "x2", "x3"), name="numerical", method="foh on ag, zoh on f")
+        return _reference_block(ad, bd, np.vstack([cd[:1], cd]), np.vstack([dd[:1], dd]), tick)
     block = DiscreteSS.from_lti(control.ss(a, np.hstack([b_ag, b_f]), c, np.zeros((3, 2))), tick, method="zoh",
                                 inputs=("ag", "f"), outputs=("x1", "x2", "x3"), name="numerical")
     return DiscreteSS(block.A, block.B, block.C @ block.A, block.C @ block.B, tick, block.inputs, block.outputs,
@@ -148,8 +154,7 @@ def numerical_substructures(case: BuildingCase, specimens, tick: float = TICK,
     dd = np.concatenate([c @ lam, np.zeros((count, n, 1))], axis=2)
     cd = np.vstack([c[:1], c])
     dd = np.concatenate([dd[:, :1], dd], axis=1)
-    return [DiscreteSS(phi[i], bd[i], cd, dd[i], tick, ("ag", "f"), ("x_t", "x1", "x2", "x3"), name="numerical",
-                       method="foh on ag, zoh on f") for i in range(count)]
+    return [_reference_block(phi[i], bd[i], cd, dd[i], tick) for i in range(count)]
 
 
 def simulate_block(a, b, c, d, u: np.ndarray) -> np.ndarray:
