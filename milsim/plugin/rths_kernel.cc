@@ -578,8 +578,9 @@ PyObject* Run(PyObject* self, PyObject* args) {
       return nullptr;
     }
     if (!PyArg_ParseTuple(draws, "O!O!OO", &PyTuple_Type, &gx, &PyTuple_Type, &gf, &sx, &sf)) return nullptr;
-    (void)sx;  // the RMS arrays are taken with the other arrays below
-    (void)sf;
+    sd_x = buffers.Get<double>(sx, n, "RMS of x", "d");
+    sd_f = sd_x ? buffers.Get<double>(sf, n, "RMS of f", "d") : nullptr;
+    if (!sd_f) return nullptr;
     if (PyTuple_GET_SIZE(gx) != n || PyTuple_GET_SIZE(gf) != n) {
       PyErr_Format(PyExc_ValueError, "run: draws need %ld bit generators of x and of f, got %zd and %zd", n,
                    PyTuple_GET_SIZE(gx), PyTuple_GET_SIZE(gf));
@@ -598,12 +599,6 @@ PyObject* Run(PyObject* self, PyObject* args) {
   double* noise_x = z0 ? buffers.Get<double>(item(1), noise_count, "noise_x", "d", true) : nullptr;
   double* noise_f = noise_x ? buffers.Get<double>(item(2), noise_count, "noise_f", "d", true) : nullptr;
   double* rec = noise_f ? buffers.Get<double>(item(3), reduce ? 0 : nrec * ticks * n, "rec", "d", reduce) : nullptr;
-  if (rec && draw) {
-    PyObject *sx = PyTuple_GET_ITEM(draws, 2), *sf = PyTuple_GET_ITEM(draws, 3);
-    sd_x = buffers.Get<double>(sx, n, "RMS of x", "d");
-    sd_f = sd_x ? buffers.Get<double>(sf, n, "RMS of f", "d") : nullptr;
-    if (!sd_f) return nullptr;
-  }
   double* vec[9] = {nullptr};
   const char* vec_names[9] = {"x", "f", "f_act", "dx", "observed", "peak", "ke", "ce", "me"};
   bool ok = rec != nullptr;
@@ -709,7 +704,8 @@ PyObject* Correlate(PyObject* self, PyObject* args) {
 
 PyMethodDef kMethods[] = {
     {"run", Run, METH_VARARGS,
-     "run(k0, ticks, n, lo, hi, banks, arrays, converters, settings) -> (k, ring_pos): the vectorised vRTHS loop "
+     "run(k0, ticks, n, lo, hi, banks, arrays, converters, settings[, draws]) -> (k, ring_pos): the vectorised "
+     "vRTHS loop "
      "of runs lo..hi-1 from tick k0 until k_end (k = k_end) or the first tick whose checks flag a run (k, that "
      "tick, done); its traces recorded, or (mode 2) reduced to what J1-J9 need, its noise drawn here when "
      "draws are given."},
