@@ -196,8 +196,9 @@ def linear_plants(controllers, *, n: int = 256, duration: float = 10.0, start: f
     call ``repeats`` times in their process (as a sweep's worker calls it chunk after chunk) and report the
     fastest (the figures above) beside the median (``median_plant_seconds_per_wall_s``; every call's wall time
     in ``calls_s``): on this shared 2-core VM one call of the sweep's path took 0.39 to 1.06 s within minutes.
-    Checks: the compiled traces equal the numpy loop's (a digest of every trace), the reduced criteria those of the numpy loop's traces (J1 and the
-    peaks equal, the NRMS errors within 1e-12 relative: ``max_nrms_rel_diff``). The figure against issue 13's
+    Checks: the compiled traces equal the numpy loop's (a digest of every trace), the reduced criteria those of
+    the numpy loop's traces (J1 and the peaks equal, the NRMS errors within 1e-12 relative:
+    ``max_nrms_rel_diff``). The figure against issue 13's
     target is the sweep path's best."""
     target = f"{controllers.__module__}:{controllers.__qualname__}"
     if "<locals>" in target:

@@ -49,8 +49,9 @@ call before and one after ``Batch.step``, on the same arrays; the numpy path (``
 its reference, and the two give the same bits (``tests/test_batch_loop.py``). The per-rig checks and the
 monitors' verdicts stay in Python. Measured on this machine with the chirp benchmark of ``milsim bench
 --only batch`` (:func:`milsim.batch_bench.chirp_lockstep`, 10 s chirps, the arm tests' monitors, two
-threads, load average about 1-2 with the benchmark's own threads): the loop runs at 0.90 of the throughput
-of bare ``Batch.step`` replaying the same demands on the same settled rigs with 64 rigs, 0.92 with 256. At
+threads): the loop runs at 0.76-0.95 of the throughput of bare ``Batch.step`` replaying the same demands on
+the same settled rigs with 64 rigs, 0.77-0.97 with 256, over runs of two sessions on a host whose speed
+drifts within one run (the README's benchmark table gives each run). At
 64 rigs on one thread the loop costs about 20 us a tick besides ``Batch.step`` compiled, 130-170 us in numpy
 (the rigs' interlocks only / the arm tests' monitors, both paths in one process).
 

@@ -120,10 +120,6 @@ def _timed_recording_class():
     return type("TimedRecording", (Recording,), {n: timed(getattr(Recording, n)) for n in names})
 
 
-def _TimedRecording(*args, **kwargs):
-    return _timed_recording_class()(*args, **kwargs)
-
-
 def bench_chirp(compensator: str = "hinf-rig", repeats: int = 3) -> dict:
     """The 30 s chirp with rig noise: the loop against bare physics, and what the recording adds.
 
@@ -151,7 +147,7 @@ def bench_chirp(compensator: str = "hinf-rig", repeats: int = 3) -> dict:
     from milsim.experiments import chirp
     from milsim.arm_rig import rig_config
     from milsim.characterisation import characterise
-    from milsim.recording import Recording, application_id
+    from milsim.recording import application_id
     from milsim.rig import Rig
     from milsim.sweep.cases import NullRecording
 
@@ -187,8 +183,8 @@ def bench_chirp(compensator: str = "hinf-rig", repeats: int = 3) -> dict:
         def experiment(recorded: bool) -> tuple[float, float, float]:
             wall, cpu, main = time.perf_counter(), time.process_time(), time.thread_time()
             if recorded:
-                recording = _TimedRecording(rrd, application_id=application_id("chirp"),
-                                            blueprint=chirp.blueprint(config))
+                recording = _timed_recording_class()(rrd, application_id=application_id("chirp"),
+                                                     blueprint=chirp.blueprint(config))
             else:
                 recording = NullRecording(rrd)
             with contextlib.redirect_stdout(sys.stderr):  # the monitors' warnings stay off the JSON

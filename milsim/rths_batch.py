@@ -324,12 +324,12 @@ def _run_compiled(kernel, r: _Runs, noise, threads: int, reduce=None) -> dict | 
     converters = _converters(r)
     settings = (float(r.tick), int(r.lag_f), 0, bool(r.derivative), float(DEMAND_LIMIT), float(r.limit.min()),
                 float(r.capacity.min()), r.extras, mode)
-    draws = None
+    draws, noise_arrays = None, noise
     if isinstance(noise, _Draws):
         if reduce is None:
             raise ValueError("the kernel draws the noise in the reduced loop only")
         draws = (noise.bitgens_x, noise.bitgens_f, noise.rms_x, noise.rms_f)
-        noise = (np.zeros(1), np.zeros(1))  # not read
+        noise_arrays = (np.zeros(1), np.zeros(1))  # not read
     active = r.active
 
     def run_tile(lo: int, hi: int) -> None:
@@ -340,8 +340,8 @@ def _run_compiled(kernel, r: _Runs, noise, threads: int, reduce=None) -> dict | 
         span = width if reduce is not None else ticks
         spans = [(k, min(k + span, ticks)) for k in range(0, ticks, span)] if ticks else []
         # the noise of run i at tick k: [k * stride + i]; a row (n,) is every tick's
-        stride = 0 if noise[0].ndim == 1 else n
-        arrays = (*fixed, *noise, *middle, *extra_arrays)
+        stride = 0 if noise_arrays[0].ndim == 1 else n
+        arrays = (*fixed, *noise_arrays, *middle, *extra_arrays)
         for start, end in spans:
             k = start
             while k < end:
