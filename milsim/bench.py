@@ -136,11 +136,12 @@ def bench_chirp(compensator: str = "hinf-rig", repeats: int = 3) -> dict:
     time in the same pairs (target < 0.10; ``paired_loop_wall_s``, the best loop of the runs without a
     recording, measured over the same minutes as the difference: on this VM the machine's speed drifts by
     more than the recording costs between the loop figures measured first, ``loop_wall_s``, and the pairs;
-    ``recording_over_first_loop`` the difference over those), ``recording_cpu_s`` the difference in the
-    process's CPU time (every thread: Rerun's file writer encodes on a thread of its own, so overlapping it
-    with the loop moves its work to the other core rather than removing it), and
-    ``recording_main_thread_cpu_s`` the part of it on the thread that runs the experiment (what the wall time
-    cannot go below while another core is free)."""
+    ``recording_over_first_loop`` the difference over those), ``recording_cpu_s`` the CPU time the recording
+    costs: ``recording_process_cpu_s``, the difference in the experiment's process's CPU time (every thread),
+    plus ``recording_writer_cpu_s``, the writer server's (:mod:`milsim.rerun_writer`: the recording is written
+    from a process of its own, so that its work runs on the other core while the loop runs, rather than
+    being removed), and ``recording_main_thread_cpu_s`` the part on the thread that runs the experiment (what
+    the wall time cannot go below while another core is free)."""
     import contextlib
     import sys
 
@@ -169,6 +170,7 @@ def bench_chirp(compensator: str = "hinf-rig", repeats: int = 3) -> dict:
         rrd = out / "chirp" / "chirp.rrd"
 
         busy: list[float] = []
+        writer_cpu: list[float] = []  # the writer server's CPU time for each recording (milsim.rerun_writer)
         # the loop's own wall time within the runs without a recording (their run_one's loop: no stream), so
         # that the recording's figure and the loop it is set against are measured over the same minutes
         null_loops: list[float] = []
@@ -192,6 +194,7 @@ def bench_chirp(compensator: str = "hinf-rig", repeats: int = 3) -> dict:
             recording.close()
             if recorded:
                 busy.append(recording.busy_s)
+                writer_cpu.append(recording.writer_cpu_s or 0.0)
             return time.perf_counter() - wall, time.process_time() - cpu, time.thread_time() - main
 
         experiment(True), experiment(False)  # warm: the first recording of a process opens Rerun's machinery
@@ -208,7 +211,9 @@ def bench_chirp(compensator: str = "hinf-rig", repeats: int = 3) -> dict:
             chirp.run_one = run_one
     (null_wall, null_cpu, null_main), (real_wall, real_cpu, real_main) = (
         [min(x[i] for x in timings[k]) for i in range(3)] for k in (False, True))
-    record_wall, record_cpu, record_main = real_wall - null_wall, real_cpu - null_cpu, real_main - null_main
+    record_wall, record_process_cpu, record_main = real_wall - null_wall, real_cpu - null_cpu, real_main - null_main
+    record_writer_cpu = min(writer_cpu)
+    record_cpu = record_process_cpu + record_writer_cpu
     paired_loop = min(null_loops)
     total = run_wall + record_wall
     sim = ticks * rig.tick
@@ -216,6 +221,7 @@ def bench_chirp(compensator: str = "hinf-rig", repeats: int = 3) -> dict:
             "loop_wall_s": loop_wall, "reference_and_metrics_wall_s": run_wall - loop_wall,
             "experiment_wall_s": null_wall, "experiment_recorded_wall_s": real_wall,
             "recording_wall_s": record_wall, "recording_cpu_s": record_cpu,
+            "recording_process_cpu_s": record_process_cpu, "recording_writer_cpu_s": record_writer_cpu,
             "recording_repeats": max(repeats, RECORDING_REPEATS),
             "recording_busy_s": min(busy), "recording_busy_over_loop": min(busy) / paired_loop,
             "recording_main_thread_cpu_s": record_main, "bare_mj_step_s": bare,

@@ -21,24 +21,21 @@ Live viewing (Rerun's script conventions, beside the .rrd file): :func:`add_view
 ``--connect [URL]`` and ``--serve-web`` to a parser, :func:`viewer_options` reads them, and a
 :class:`Recording` made with them streams to the viewer as well as to its file.
 
-Cost: what a recording costs is nearly all Rerun's own per-row work. A 30 s chirp at 1 kHz sends 11 traces of
-31 000 rows; Rerun 0.41 stores each row with a 16-byte row id, an 8-byte time and a 4-byte offset beside its
-8-byte value, and its file writer LZ4-compresses them on a thread of its own, 25-30 ms for the run. So that this
-work overlaps the run instead of being waited for at the end, the experiments stream the loop's own traces,
-z1_ref and e while the loop runs (:class:`milsim.arm_run.TraceStream`, in 8 s blocks: :meth:`append_scalars`
-after :meth:`series_style`), send what is computed after the loop before the work that does not need the recording
-(the delay margins), and hand the final layout to a thread of its own (``send_blueprint(..., final=True)``:
-serialising a layout is mostly Rerun's waits on its threads); :meth:`close` then only waits for the last of
-it. ``milsim bench --only chirp`` measures what the recording adds to the experiment's run
-(``recording_over_loop``, and the process's added CPU time, which the overlap moves to the other core rather
-than removing). The styles and the row offsets are built once (:func:`_series_style`, :func:`_scalar_column`).
+Cost: a recording is written from a process of its own, the writer server of :mod:`milsim.rerun_writer`,
+so that Rerun's per-row work runs on the machine's other core while the loop runs, rather than on the loop's
+thread. A live viewer's recording is written from this process (``process=False``). So that the work
+overlaps the run instead of being waited for at the end, the experiments stream the loop's own traces, z1_ref
+and e while the loop runs (:class:`milsim.arm_run.TraceStream`, in 8 s blocks: :meth:`append_scalars` after
+:meth:`series_style`), send what is computed after the loop before the work that does not need the recording
+(the delay margins), and send the final layout as soon as it is known (``send_blueprint(..., final=True)``);
+:meth:`close` then only waits for the last of it. ``milsim bench --only chirp`` measures what the recording
+adds to the experiment's run (``recording_over_loop``), and the CPU time it costs in each process.
 
 Recordings are read back with :func:`read_scalars` and :func:`read_entities` (tests, post-processing).
 """
 
 from __future__ import annotations
 
-import functools
 import math
 import threading
 import time
@@ -51,14 +48,13 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
-__all__ = ["Recording", "read_scalars", "read_entities", "TIMELINE", "color", "UNTHINNED", "ViewerOptions",
-           "add_viewer_args", "viewer_options", "summary_markdown", "markdown_table", "application_id",
-           "signal_color"]
+# TIMELINE and TABLE_TIMELINE are this module's names for the layouts and readers too
+from milsim.rerun_writer import (TABLE_TIMELINE, TIMELINE, ProcessWriter, Writer, prepare_writers,  # noqa: F401
+                                 writers_possible)
 
-#: The one timeline of milsim recordings: simulated time [s].
-TIMELINE = "time"
-#: The row index of tables (the compare table), a timeline of its own for the dataframe view.
-TABLE_TIMELINE = "table_row"
+__all__ = ["Recording", "read_scalars", "read_entities", "TIMELINE", "color", "UNTHINNED", "ViewerOptions",
+           "add_viewer_args", "viewer_options", "prepare_writers", "writers_possible", "summary_markdown",
+           "markdown_table", "application_id", "signal_color"]
 
 #: Series colours, distinct for 20 series on the viewer's dark background (a maximum-contrast palette, with
 #: its darkest entries left out: navy and maroon vanish on the dark background).
@@ -83,12 +79,6 @@ LIVE_FLUSH_TIMEOUT = 10.0
 #: Rerun's default gRPC port (spawned viewer, served recording) and web-viewer port.
 GRPC_PORT = 9876
 WEB_PORT = 9090
-
-
-def time_index(t: np.ndarray) -> rr.TimeColumn:
-    """The ``time`` index for times [s], rounded to whole nanoseconds (Rerun would truncate them)."""
-    ns = np.round(np.asarray(t, dtype=float) * 1e9).astype(np.int64)
-    return rr.TimeColumn(TIMELINE, duration=ns.astype("timedelta64[ns]"))
 
 
 def color(index: int) -> tuple[int, int, int]:
@@ -223,10 +213,15 @@ class Recording:
         Default viewer layout stored in the file (refined later with :meth:`send_blueprint`).
     viewer : ViewerOptions, optional
         A live viewer to stream to as well.
+    process : bool, optional
+        Write the file from a process of its own (module docstring, "Cost"). Default: yes unless a live
+        viewer is on (its streams stay in this process) or the platform cannot fork
+        (:func:`writers_possible`); False writes from this process, as a live recording does.
     """
 
     def __init__(self, path: str | Path, *, application_id: str = "milsim", recording_id: str | None = None,
-                 blueprint: rrb.Blueprint | None = None, viewer: ViewerOptions | None = None):
+                 blueprint: rrb.Blueprint | None = None, viewer: ViewerOptions | None = None,
+                 process: bool | None = None):
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self.application_id = application_id
@@ -235,21 +230,35 @@ class Recording:
         #: the last blueprint given to the recording (the one a viewer opens it with)
         self.blueprint = blueprint
         self.web_url: str | None = None
-        self.stream = rr.RecordingStream(application_id, recording_id=self.recording_id, send_properties=False)
-        if not self.viewer.live:
-            # the layout goes into the file when the recording closes (send_blueprint): built then, while the
-            # file writer is still busy with the traces, and once, however often an experiment refines it
-            self.stream.save(str(self.path))
+        if process and self.viewer.live:
+            raise ValueError("process=True: a recording streamed to a live viewer is written from this process")
+        if process and not writers_possible():
+            raise ValueError("process=True: this platform cannot fork a writer process")
+        self.out_of_process = (not self.viewer.live and writers_possible()) if process is None else bool(process)
+        self.stream: rr.RecordingStream | None = None
+        if self.out_of_process:
+            self._writer = ProcessWriter(self.path, application_id, self.recording_id)
+            # the layout goes into the file when the recording closes, once however often it is refined
             self._pending_blueprint = blueprint is not None
         else:
-            # a live viewer shows the layout from the start
-            rr.set_sinks(rr.FileSink(str(self.path)), self._live_sink(), default_blueprint=blueprint,
-                         recording=self.stream)
-            self._pending_blueprint = False
+            self.stream = rr.RecordingStream(application_id, recording_id=self.recording_id, send_properties=False)
+            if not self.viewer.live:
+                self.stream.save(str(self.path))
+                self._pending_blueprint = blueprint is not None
+            else:
+                # a live viewer shows the layout from the start
+                rr.set_sinks(rr.FileSink(str(self.path)), self._live_sink(), default_blueprint=blueprint,
+                             recording=self.stream)
+                self._pending_blueprint = False
+            self._writer = Writer(self.stream)
         self._closed = False
-        self._index_cache: tuple[np.ndarray, rr.TimeColumn] | None = None
         self._layout_thread: threading.Thread | None = None
         self._layout_error: BaseException | None = None
+
+    @property
+    def writer_cpu_s(self) -> float | None:
+        """The CPU time [s] of the writer process, once the recording is closed (None when written here)."""
+        return getattr(self._writer, "cpu_s", None)
 
     def _live_sink(self):
         v = self.viewer
@@ -264,25 +273,22 @@ class Recording:
         print(f"serving the recording to the web viewer at {self.web_url}")
         return sink
 
-    def _index(self, t: np.ndarray) -> rr.TimeColumn:
-        # traces of one run share their time array: build its index once (the cache keeps t alive, so
-        # the identity test cannot be fooled by a reused id)
-        if self._index_cache is None or self._index_cache[0] is not t:
-            self._index_cache = (t, time_index(t))
-        return self._index_cache[1]
-
     # ------------------------------------------------------------------ layout
     def send_blueprint(self, blueprint: rrb.Blueprint, *, final: bool = False) -> None:
         """Replace the recording's layout (made active and default): at once in a live viewer, in the file
         when the recording closes.
 
-        ``final``: the experiment will not refine it again, so it goes into the file now, on a thread of its
-        own (serialising a layout is mostly Rerun's waits on its threads, which then overlap the
-        experiment's remaining work, e.g. the delay margins); :meth:`close` waits for it. A layout sent
-        after it still replaces it (the last one sent is the active and default one)."""
+        ``final``: the experiment will not refine it again, so it goes into the file now: to the writer
+        process, or, written here, on a thread of its own (serialising a layout is mostly Rerun's waits on
+        its threads, which then overlap the experiment's remaining work, e.g. the delay margins); :meth:`close`
+        waits for it. A layout sent after it still replaces it (the last one sent is the active and default
+        one)."""
         self.blueprint = blueprint
         if self.viewer.live:
-            rr.send_blueprint(blueprint, make_active=True, make_default=True, recording=self.stream)
+            self._writer.blueprint(blueprint)
+        elif final and self.out_of_process:
+            self._pending_blueprint = False
+            self._writer.blueprint(blueprint)
         elif final:
             self._join_layout()
             self._pending_blueprint = False
@@ -294,7 +300,7 @@ class Recording:
 
     def _send_layout(self, blueprint: rrb.Blueprint) -> None:
         try:
-            rr.send_blueprint(blueprint, make_active=True, make_default=True, recording=self.stream)
+            self._writer.blueprint(blueprint)
         except BaseException as exc:  # noqa: BLE001 - raised again by close, on the caller's thread
             self._layout_error = exc
 
@@ -337,14 +343,17 @@ class Recording:
         if policy is not None:
             style["aggregation_policy"] = policy
         if style:
-            self.stream.log(entity, _series_style(**style), static=True)
+            self._writer.style(entity, style)
 
     def append_scalars(self, entity: str, t: np.ndarray, values: np.ndarray) -> None:
         """Send samples of a scalar trace without its style (times [s] and values of equal length): a part of
         a trace streamed while the loop runs (:class:`milsim.arm_run.TraceStream`); the parts of a trace read
         back as one (:func:`read_scalars`)."""
-        rr.send_columns(entity, indexes=[self._index(t)], columns=[_scalar_column(np.asarray(values, dtype=float))],
-                        recording=self.stream)
+        values = np.asarray(values, dtype=float)
+        if np.shape(t) != values.shape or values.ndim != 1:
+            raise ValueError(f"{entity}: times and values must be 1-D of one length, got {np.shape(t)} and "
+                             f"{values.shape}")
+        self._writer.scalars(entity, t, values)
 
     def constant(self, entity: str, t0: float, t1: float, value: float, *, label: str | None = None,
                  series_color: Sequence[int] = LIMIT_COLOR) -> None:
@@ -358,14 +367,7 @@ class Recording:
         if translations.shape != (np.size(t), 3) or quaternions.shape != (np.size(t), 4):
             raise ValueError(f"{entity}: {np.size(t)} times need ({np.size(t)}, 3) translations and (.., 4) "
                              f"quaternions, got {translations.shape} and {quaternions.shape}")
-        # rr.Transform3D.columns(translation=..., quaternion=...) with the row offsets built once (_scalar_column)
-        offsets = _unit_offsets(translations.shape[0])
-        rr.send_columns(entity, indexes=[self._index(t)],
-                        columns=[rr.ComponentColumn(_TRANSLATION, rr.components.Translation3DBatch(translations),
-                                                    offsets=offsets),
-                                 rr.ComponentColumn(_QUATERNION, rr.components.RotationQuatBatch(quaternions),
-                                                    offsets=offsets)],
-                        recording=self.stream)
+        self._writer.transforms(entity, t, translations, quaternions)
 
     def lines(self, entity: str, t: np.ndarray, starts: np.ndarray, ends: np.ndarray, *,
               radius: float = 0.005, line_color: Sequence[int] = (200, 200, 200)) -> None:
@@ -374,8 +376,7 @@ class Recording:
         if strips.shape != (np.size(t), 2, 3):
             raise ValueError(f"{entity}: {np.size(t)} times need ({np.size(t)}, 3) starts and ends, got "
                              f"{np.shape(starts)} and {np.shape(ends)}")
-        self.stream.log(entity, rr.LineStrips3D.from_fields(radii=[radius], colors=[list(line_color)]), static=True)
-        rr.send_columns(entity, indexes=[self._index(t)], columns=[_strip_column(strips)], recording=self.stream)
+        self._writer.strips(entity, t, strips, float(radius), tuple(line_color))
 
     def segments(self, entity: str, t: np.ndarray, starts: np.ndarray, ends: np.ndarray, *,
                  radius: float = 0.005, segment_color: Sequence[int] = (200, 200, 200)) -> None:
@@ -384,11 +385,11 @@ class Recording:
 
     def static(self, entity: str, archetype) -> None:
         """Log static data (geometry, text)."""
-        self.stream.log(entity, archetype, static=True)
+        self._writer.static(entity, archetype)
 
     def text(self, entity: str, markdown: str) -> None:
         """A static markdown document (run summary, configuration)."""
-        self.stream.log(entity, rr.TextDocument(markdown, media_type=rr.MediaType.MARKDOWN), static=True)
+        self.static(entity, rr.TextDocument(markdown, media_type=rr.MediaType.MARKDOWN))
 
     def summary(self, experiment: str, config: Mapping[str, Any], result, entity: str = "summary") -> None:
         """The run's outcome, metrics and configuration as a markdown document (:func:`summary_markdown`)."""
@@ -410,31 +411,46 @@ class Recording:
             # numbers to 4 significant digits, as the printed table (results.json keeps them whole)
             columns[name] = (np.array([np.nan if c is None else float(f"{float(c):.4g}") for c in cells]) if numeric
                              else [("" if c is None else str(c)) for c in cells])
-        rr.send_columns(entity, indexes=[rr.TimeColumn(TABLE_TIMELINE, sequence=np.arange(len(rows)))],
-                        columns=rr.AnyValues.columns(**columns), recording=self.stream)
+        self._writer.table(entity, len(rows), columns)
 
     # ------------------------------------------------------------------ lifecycle
+    def flush(self) -> None:
+        """Make what was sent so far safe from this process's end: handed to the writer process (which
+        writes it even if this process then dies), or, written here, flushed to the file."""
+        if self.out_of_process:
+            self._writer.flush()
+        else:
+            self.stream.flush()
+
     def close(self) -> None:
-        """Flush and finish the file (idempotent). A served recording stays up until :meth:`linger`.
+        """Flush and finish the file (idempotent): written from a process of its own, wait for it, and raise
+        what failed there (the file keeps what was written). A served recording stays up until
+        :meth:`linger`.
 
         A live viewer that cannot be reached does not hold the run: after :data:`LIVE_FLUSH_TIMEOUT` the
         recording is finished without it (the file is complete either way)."""
-        if not self._closed:
+        if self._closed:
+            return
+        self._closed = True
+        try:
             self._join_layout()
+        finally:
             if self._pending_blueprint:
-                rr.send_blueprint(self.blueprint, make_active=True, make_default=True, recording=self.stream)
+                self._writer.blueprint(self.blueprint)
                 self._pending_blueprint = False
-            if self.viewer.live and not self.viewer.serve_web:
+            if self.out_of_process:
+                self._writer.close()
+            elif self.viewer.live and not self.viewer.serve_web:
                 try:
                     self.stream.flush(timeout_sec=LIVE_FLUSH_TIMEOUT)
                 except Exception as exc:  # noqa: BLE001 - rerun raises its own timeout error
                     print(f"warning: the live viewer did not take the whole recording ({exc}); "
                           f"the file {self.path} is complete")
+                self.stream.disconnect()
             else:
                 self.stream.flush()
-            if not self.viewer.serve_web:
-                self.stream.disconnect()
-            self._closed = True
+                if not self.viewer.serve_web:
+                    self.stream.disconnect()
 
     def linger(self) -> None:
         """Keep serving the web viewer until Ctrl-C, then finish (no-op unless serving, Rerun's
@@ -463,65 +479,6 @@ class Recording:
 
     def __exit__(self, *exc) -> None:
         self.close()
-
-
-_SCALARS = rr.Scalars.descriptor_scalars()
-
-
-@functools.lru_cache(maxsize=16)
-def _unit_offsets(n: int) -> np.ndarray:
-    offsets = np.arange(n + 1, dtype=np.int32)
-    offsets.setflags(write=False)
-    return offsets
-
-
-def _scalar_column(values: np.ndarray) -> rr.ComponentColumn:
-    """``rr.Scalars.columns(scalars=values)`` (one scalar a row) with the row offsets built once per length:
-    the same column at a quarter of the cost, which matters at a dozen 31 000-sample traces a run."""
-    return rr.ComponentColumn(_SCALARS, rr.components.ScalarBatch(values), offsets=_unit_offsets(values.size))
-
-
-_TRANSLATION = rr.Transform3D.descriptor_translation()
-_QUATERNION = rr.Transform3D.descriptor_quaternion()
-_STRIPS = rr.LineStrips3D.descriptor_strips()
-_STRIP_TYPE = rr.components.LineStrip3DBatch._ARROW_DATATYPE
-
-
-class _ArrowBatch:
-    """An arrow array as a component batch (what :class:`rerun.ComponentColumn` reads of one)."""
-
-    def __init__(self, array):
-        self._array = array
-
-    def as_arrow_array(self):
-        return self._array
-
-
-def _strip_column(strips: np.ndarray) -> rr.ComponentColumn:
-    """``rr.LineStrips3D.columns(strips=...)`` for one strip of 2 points a row, ``strips`` (n, 2, 3) [m], built
-    as one arrow array (Rerun's own path converts the strips one by one in Python, 6 us each)."""
-    import pyarrow as pa
-
-    n = strips.shape[0]
-    points = pa.FixedSizeListArray.from_arrays(pa.array(np.ascontiguousarray(strips, dtype=np.float32).ravel()), 3)
-    array = pa.ListArray.from_arrays(pa.array(np.arange(0, 2 * n + 1, 2, dtype=np.int32)), points).cast(_STRIP_TYPE)
-    return rr.ComponentColumn(_STRIPS, _ArrowBatch(array), offsets=_unit_offsets(n))
-
-
-@functools.lru_cache(maxsize=1024)
-def _style_cached(key: tuple) -> rr.SeriesLines:
-    style = dict(key)
-    if "colors" in style:
-        style["colors"] = [list(style["colors"])]
-    return rr.SeriesLines.from_fields(**style)
-
-
-def _series_style(**style) -> rr.SeriesLines:
-    """A series' static style, built once per distinct style: building one costs about 1 ms (its strings go
-    through pyarrow), as much as sending 5000 samples, and every run logs the same dozen."""
-    if "colors" in style:
-        style["colors"] = tuple(style["colors"][0])
-    return _style_cached(tuple(sorted(style.items())))
 
 
 # ---------------------------------------------------------------------- text

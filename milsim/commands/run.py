@@ -238,12 +238,14 @@ def run(args, extra: list[str] | None = None) -> int:
         return COMPLETED
     config, namespace = parse_config(args.name, entry.config, extra or [], args.config)
 
-    from milsim.recording import viewer_options
+    from milsim.recording import prepare_writers, viewer_options
 
     try:
         viewer = viewer_options(namespace)
     except ValueError as exc:
         raise UsageError(str(exc)) from None
+    if not viewer.live:
+        prepare_writers()  # the recording's writer server starts while the experiment is validated and set up
     module = experiments.get(args.name)
     rejected = _validate(module, config)
     if rejected is not None:
