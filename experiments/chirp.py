@@ -335,7 +335,7 @@ def run(config: ChirpConfig, recording: Recording) -> ExperimentResult:
     runs = []
     with Progress(len(names), "chirp runs") as progress:
         for i, name in enumerate(names):
-            # the loop's traces go to the recording while it runs (the file writer encodes them meanwhile)
+            # the loop's traces go to the recording while it runs (its writer encodes them meanwhile)
             prefix = f"{branch(name)}/" if config.compare else ""
             stream = TraceStream.of(recording, rig.tick, prefix, i)
             result = run_one(name, config, rig, reference_mass, options.get(variant(name)[0]), stream=stream)

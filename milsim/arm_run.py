@@ -13,7 +13,8 @@ equivalent mass, in the experiments) on the same grid (:func:`milsim.substructur
   both run;
 - :func:`record_run`: a run's traces (mm, N, bar; labelled) and the arm in 3D;
 - :class:`TraceStream`: the loop's own traces, with z1_ref and e, sent to the recording in blocks while the
-  loop runs, so that Rerun's file writer encodes them on the other core while the loop steps (:func:`run_test`
+  loop runs, so that the recording's writer (:mod:`milsim.rerun_writer`) encodes them on the other core while
+  the loop steps (:func:`run_test`
   computes the reference before the loop; :func:`record_run` then sends only what the loop does not know: the
   limits, the arm in 3D, and z1_ref and e when the reference could not be computed).
 
@@ -207,7 +208,7 @@ def run_test(name: str, rig: Rig, compensator: Stepper, numerical: SpringDamper,
     if stream is not None:
         blocks = {"on_block": stream, "block_ticks": stream.block_ticks}
         # z1_ref does not depend on the loop: computed before it, so that the stream sends z1_ref and e with
-        # each block (the file writer encodes them while the loop runs, not after it); a reference that
+        # each block (the writer encodes them while the loop runs, not after it); a reference that
         # cannot be computed is left to evaluate_run, which records the run as failed and says why
         try:
             reference = ideal_reference(numerical, z0, reference_mass, rig.tick)
@@ -342,9 +343,10 @@ TRACES = {"z0": ("mm", 1e3), "z1d": ("mm", 1e3), "z1c": ("mm", 1e3), "z1": ("mm"
           "P2": ("bar", 1e-5)}
 #: The traces the loop itself records (the others are computed after it).
 LOOP_TRACES = ("z0", "z1d", "z1c", "z1", "f", "n", "u", "P1", "P2")
-#: Simulated time [s] of a streamed block (our choice: a send costs 0.1-0.2 ms of the loop's thread besides its
-#: rows, so blocks of 8 s keep the 31 s chirp's 11 traces at 44 sends; the file writer is left with the last
-#: block, about 8 ms of its work, which it does while the metrics and delay margins are computed).
+#: Simulated time [s] of a streamed block (our choice: blocks of 8 s keep the 31 s chirp's 11 traces at 44
+#: sends, each a few tens of microseconds of the loop's thread; the writer is left with the last block, which
+#: it encodes while the metrics and delay margins are computed. Blocks of 2 s, 178 sends, added about 35 ms of
+#: the writer's CPU to the run and did not shorten the wait at close: 8-18 ms against 7-16 ms, ten runs each).
 STREAM_BLOCK_S = 8.0
 
 

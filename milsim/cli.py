@@ -41,7 +41,7 @@ milsim's matrices are small, and its parallel work has threads and processes of 
 the kernels' tiles, Dask workers, which inherit the setting). OpenBLAS's worker threads, woken by an
 occasional larger call (a least-squares fit over a run's samples), spin after it: a chirp run without a
 recording used 0.2 s of CPU on them beside 0.39 s on its own thread, competing for this 2-core machine with
-Rerun's writer thread and the kernels' threads.
+the recording's writer (:mod:`milsim.rerun_writer`) and the kernels' threads.
 """
 
 from __future__ import annotations
