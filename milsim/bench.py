@@ -136,7 +136,10 @@ def bench_chirp(compensator: str = "hinf-rig", repeats: int = 3) -> dict:
     time in the same pairs (target < 0.10; ``paired_loop_wall_s``, the best loop of the runs without a
     recording, measured over the same minutes as the difference: on this VM the machine's speed drifts by
     more than the recording costs between the loop figures measured first, ``loop_wall_s``, and the pairs;
-    ``recording_over_first_loop`` the difference over those), ``recording_cpu_s`` the CPU time the recording
+    ``recording_over_first_loop`` the difference over those; ``recording_over_loop_pair_median`` the median over
+    the pairs of each pair's own difference over its own loop, ``recording_over_loop_pairs`` all of them, sorted:
+    a pair's two runs are adjacent in time, so the machine's drift between pairs cancels, where the difference of
+    two bests can take them from different minutes), ``recording_cpu_s`` the CPU time the recording
     costs: ``recording_process_cpu_s``, the difference in the experiment's process's CPU time (every thread),
     plus ``recording_writer_cpu_s``, the writer server's (:mod:`milsim.rerun_writer`: the recording is written
     from a process of its own, so that its work runs on the other core while the loop runs, rather than
@@ -213,6 +216,11 @@ def bench_chirp(compensator: str = "hinf-rig", repeats: int = 3) -> dict:
         [min(x[i] for x in timings[k]) for i in range(3)] for k in (False, True))
     record_wall, record_process_cpu, record_main = real_wall - null_wall, real_cpu - null_cpu, real_main - null_main
     record_writer_cpu = min(writer_cpu)
+    # each pair's own difference over its own loop (the runs of a pair are adjacent in time, so a drift of the
+    # machine's speed between pairs cancels), and their median, which a single disturbed run cannot move
+    if len(null_loops) != len(timings[False]):
+        raise RuntimeError(f"the chirp bench expected one loop a run, got {len(null_loops)} in {len(timings[False])}")
+    pair_ratios = sorted((timings[True][i][0] - timings[False][i][0]) / null_loops[i] for i in range(len(null_loops)))
     record_cpu = record_process_cpu + record_writer_cpu
     paired_loop = min(null_loops)
     total = run_wall + record_wall
@@ -229,6 +237,8 @@ def bench_chirp(compensator: str = "hinf-rig", repeats: int = 3) -> dict:
             "share_recording": record_wall / total, "paired_loop_wall_s": paired_loop,
             "recording_over_loop": record_wall / paired_loop,
             "recording_over_first_loop": record_wall / loop_wall,
+            "recording_over_loop_pair_median": float(np.median(pair_ratios)),
+            "recording_over_loop_pairs": pair_ratios,
             "recording_cpu_over_loop": record_cpu / loop_cpu,
             "ratio_to_bare_mj_step": total / bare, "loop_ratio_to_bare_mj_step": loop_wall / bare,
             "loop_cpu_ratio_to_bare_mj_step": loop_cpu / bare_cpu,
