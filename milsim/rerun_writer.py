@@ -163,6 +163,13 @@ class Writer:
         rr.send_blueprint(blueprint, make_active=True, make_default=True, recording=self.stream)
 
 
+#: What a writer sends first, once it is running: the recording's process sends nothing before it.
+READY = b"ready"
+#: How long [s] a recording waits for its writer to answer before it is written from its own process instead
+#: (a fresh server imports Rerun in about 1 s here).
+START_TIMEOUT = 60.0
+
+
 def _write(connection) -> None:
     """A recording's writer in the writer server (:class:`ProcessWriter`): open the file, carry out the
     commands until the recording closes, or until its process is gone (the end of the connection), then
@@ -175,6 +182,7 @@ def _write(connection) -> None:
     error: str | None = None
     stream = None
     try:
+        connection.send_bytes(READY)  # the recording's process sends nothing until a writer is there
         path, application_id, recording_id = pickle.loads(connection.recv_bytes())
         stream = rr.RecordingStream(application_id, recording_id=recording_id, send_properties=False)
         stream.save(path)
@@ -271,7 +279,8 @@ class WriterServer:
                 "from milsim.rerun_writer import _serve; _serve(int(sys.argv[2]))")
         # a session of its own: out of the terminal's foreground process group, which a Ctrl-C reaches
         self.process = subprocess.Popen([sys.executable, "-c", code, json.dumps(sys.path), str(theirs.fileno())],
-                                        pass_fds=[theirs.fileno()], stdin=subprocess.DEVNULL, start_new_session=True)
+                                        pass_fds=[theirs.fileno()], stdin=subprocess.DEVNULL,
+                                        stdout=subprocess.DEVNULL, start_new_session=True)
         theirs.close()
         self.control = ours
 
@@ -322,6 +331,28 @@ def _prepare() -> None:
             WriterServer._current = WriterServer()
 
 
+class _Queued:
+    """A :class:`ProcessWriter`'s queue as the connection :func:`_write` reads (the recording written from
+    its own process when no writer process could be started)."""
+
+    def __init__(self, messages):
+        self.messages, self.reply = messages, None
+
+    def recv_bytes(self) -> bytes:
+        import queue
+
+        try:
+            return self.messages.get_nowait()
+        except queue.Empty:
+            raise EOFError from None
+
+    def send(self, reply) -> None:
+        self.reply = reply
+
+    def send_bytes(self, data: bytes) -> None:
+        pass  # the ready signal: no one waits for it here
+
+
 class ProcessWriter:
     """:class:`Writer` in a process of its own (:class:`WriterServer`): each call is pickled on the caller's
     thread (the data as it is at the call, as ``rr.send_columns`` takes it) and sent by a thread of this
@@ -334,10 +365,12 @@ class ProcessWriter:
 
         self.path = path
         self._queue: queue.SimpleQueue = queue.SimpleQueue()
-        self._queue.put(pickle.dumps((str(path), application_id, recording_id)))
+        # absolute: the server keeps the working folder it started in, which this process may have left
+        self._queue.put(pickle.dumps((str(Path(path).absolute()), application_id, recording_id)))
         self._last_t: np.ndarray | None = None
         self._connection = None
         self._send_error: BaseException | None = None
+        self._start_error: BaseException | None = None
         # messages put, and handed to the connection (the writer's, or the kernel's buffer, from then on)
         self._queued, self._delivered = 1, 0
         self._delivery = threading.Condition()
@@ -347,7 +380,21 @@ class ProcessWriter:
 
     def _send(self) -> None:
         try:
-            self._connection = WriterServer.connect()
+            connection = WriterServer.connect()
+            # a server that could not start (its import failed) never answers: its connection ends instead;
+            # one that does not answer in time is left (it finds the connection closed, and writes nothing)
+            if not connection.poll(START_TIMEOUT):
+                connection.close()
+                raise TimeoutError(f"no writer answered within {START_TIMEOUT:g} s")
+            if connection.recv_bytes() != READY:
+                raise RuntimeError("the writer server answered out of turn")
+        except BaseException as exc:  # noqa: BLE001 - nothing was sent: close writes the queue from here
+            self._start_error = exc
+            with self._delivery:
+                self._delivery.notify_all()
+            return
+        self._connection = connection
+        try:
             while True:
                 message = self._queue.get()
                 self._connection.send_bytes(message)
@@ -368,6 +415,8 @@ class ProcessWriter:
         with self._delivery:
             while self._delivered < target and self._send_error is None and self._sender.is_alive():
                 self._delivery.wait(0.1)
+        if self._start_error is not None:
+            return  # no writer process: the messages stay in this process, and close writes them here
         if self._delivered < target:
             raise RuntimeError(f"the writer of the recording {self.path} is gone"
                                + (f" ({type(self._send_error).__name__}: {self._send_error})"
@@ -410,7 +459,17 @@ class ProcessWriter:
         self._queue.put(b"")
         self._sender.join()
         connection, reply = self._connection, None
-        if connection is not None:
+        if self._start_error is not None:
+            # the writer server could not be started or reached: nothing was sent, so the whole recording is
+            # still in the queue, and is written from this process instead of being lost
+            import sys
+
+            print(f"warning: the recording's writer process could not start ({type(self._start_error).__name__}: "
+                  f"{self._start_error}); {self.path} is written from this process", file=sys.stderr)
+            here = _Queued(self._queue)
+            _write(here)
+            reply = here.reply
+        elif connection is not None:
             try:
                 reply = connection.recv()  # the writer replies once the file is finished, or is gone (EOF)
             except (EOFError, OSError):

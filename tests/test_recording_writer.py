@@ -6,7 +6,8 @@ bit) and documents as one written by Rerun in the recording's own process, which
 viewer's recording takes. They also check that the writer loses nothing and hides no failure. A recording
 whose process is killed, or that is hit by a terminal's Ctrl-C, keeps every sample it sent. A send the writer
 cannot carry out is raised when the recording closes, and the sends after it are kept. A writer server that
-died is replaced, and the recording it was writing reports this instead of passing for complete."""
+died is replaced, and the recording it was writing reports this instead of passing for complete; one that
+cannot start leaves the recording written from its own process, whole."""
 
 import os
 import signal
@@ -152,9 +153,7 @@ def test_a_writer_server_that_died_is_replaced_and_its_recording_says_so(tmp_pat
     t = np.arange(100) * 1e-3
     open_one = Recording(tmp_path / "lost.rrd")
     open_one.append_scalars("signals/z1", t, t)
-    deadline = time.monotonic() + 30
-    while WriterServer._current is None and time.monotonic() < deadline:  # the sender thread starts it
-        time.sleep(0.05)
+    open_one.flush()  # with its writer (before that, a recording whose writer never answered is written here)
     server = WriterServer._current.process
     os.kill(server.pid, signal.SIGKILL)
     server.wait(timeout=30)
@@ -164,3 +163,33 @@ def test_a_writer_server_that_died_is_replaced_and_its_recording_says_so(tmp_pat
         recording.append_scalars("signals/z1", t, 3 * t)
     assert WriterServer._current.process.pid != server.pid
     np.testing.assert_array_equal(read_scalars(tmp_path / "next.rrd")["signals/z1"].values, 3 * t)
+
+
+def test_a_writer_server_that_cannot_start_leaves_the_recording_written_here(tmp_path, monkeypatch, capsys):
+    # a server whose interpreter cannot import milsim: it ends without answering, and nothing is lost
+    import milsim.rerun_writer as rerun_writer
+
+    monkeypatch.setattr(rerun_writer.WriterServer, "_current", None)
+    real_popen = subprocess.Popen
+
+    def broken_interpreter(args, **kwargs):
+        return real_popen([args[0], "-c", "raise SystemExit(1)", *args[3:]], **kwargs)
+
+    monkeypatch.setattr(subprocess, "Popen", broken_interpreter)
+    t = np.arange(100) * 1e-3
+    with Recording(tmp_path / "r.rrd") as recording:
+        recording.append_scalars("signals/z1", t, 5 * t)
+        recording.flush()
+    assert "could not start" in capsys.readouterr().err
+    np.testing.assert_array_equal(read_scalars(tmp_path / "r.rrd")["signals/z1"].values, 5 * t)
+    monkeypatch.undo()  # the working server again, for the tests after this one
+
+
+def test_a_relative_path_is_this_processs_not_the_servers(tmp_path, monkeypatch):
+    with Recording(tmp_path / "first.rrd"):  # the server is up, in the folder it started in
+        pass
+    monkeypatch.chdir(tmp_path)
+    t = np.arange(10) * 1e-3
+    with Recording("relative.rrd") as recording:
+        recording.append_scalars("signals/z1", t, t)
+    np.testing.assert_array_equal(read_scalars(tmp_path / "relative.rrd")["signals/z1"].values, t)
