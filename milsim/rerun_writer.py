@@ -22,8 +22,10 @@ out raises. The error is reported when the recording closes, and the sends after
 writer whose recording's process dies (its connection ends) finishes the file with everything it was
 sent. :meth:`milsim.recording.Recording.flush` waits until what was sent is with the writer. The server
 runs in a session of its own, out of reach of a terminal's Ctrl-C, because the experiment decides what a
-Ctrl-C means. A server that died is started again at the next recording, and the recording it was writing
-fails to close, saying so.
+Ctrl-C means. A writer answers before anything is sent to it. If no writer answers (a server that cannot
+start), the whole recording is still queued in the recording's process and is written from there when it
+closes, with a warning. A server that died is started again at the next recording, and the recording it was
+writing fails to close, saying so.
 
 Column builders: the row offsets and styles are built once (:func:`_series_style`, :func:`_scalar_column`),
 and line strips are built as one arrow array (:func:`_strip_column`).
