@@ -215,8 +215,8 @@ class Recording:
         A live viewer to stream to as well.
     process : bool, optional
         Write the file from a process of its own (module docstring, "Cost"). Default: yes unless a live
-        viewer is on (its streams stay in this process) or the platform cannot fork
-        (:func:`writers_possible`); False writes from this process, as a live recording does.
+        viewer is on (its streams stay in this process) or the platform cannot pass a connection to another
+        process (:func:`writers_possible`); False writes from this process, as a live recording does.
     """
 
     def __init__(self, path: str | Path, *, application_id: str = "milsim", recording_id: str | None = None,
@@ -233,7 +233,7 @@ class Recording:
         if process and self.viewer.live:
             raise ValueError("process=True: a recording streamed to a live viewer is written from this process")
         if process and not writers_possible():
-            raise ValueError("process=True: this platform cannot fork a writer process")
+            raise ValueError("process=True: this platform cannot hand a recording to a writer process")
         self.out_of_process = (not self.viewer.live and writers_possible()) if process is None else bool(process)
         self.stream: rr.RecordingStream | None = None
         if self.out_of_process:

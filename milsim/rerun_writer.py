@@ -312,12 +312,11 @@ class WriterServer:
 
 
 def writers_possible() -> bool:
-    """Whether recordings can be written from processes of their own here (a platform with fork and
-    descriptor passing)."""
-    import os
+    """Whether recordings can be written from a process of their own here: a platform whose sockets pass
+    descriptors between processes (Unix)."""
     import socket
 
-    return hasattr(os, "fork") and hasattr(socket, "send_fds")
+    return hasattr(socket, "AF_UNIX") and hasattr(socket, "send_fds")
 
 
 def prepare_writers() -> None:
