@@ -546,10 +546,13 @@ class Trace:
 
 def _chunks(path: str | Path):
     """The chunks of a recording's data store; a file still being written (no footer yet: a recording being
-    served) is read whole instead."""
+    served) is read whole instead; a file with a layout and no data (a run interrupted before it recorded
+    anything) has none."""
     from rerun.chunk import RrdReader
 
     reader = RrdReader(str(path))
+    if not reader.recordings():
+        return []
     try:
         return reader.store().stream().to_chunks()
     except RuntimeError:

@@ -193,3 +193,10 @@ def test_a_relative_path_is_this_processs_not_the_servers(tmp_path, monkeypatch)
     with Recording("relative.rrd") as recording:
         recording.append_scalars("signals/z1", t, t)
     np.testing.assert_array_equal(read_scalars(tmp_path / "relative.rrd")["signals/z1"].values, t)
+
+
+def test_a_recording_with_a_layout_and_no_data_reads_back_empty(tmp_path):
+    # a run interrupted before its loop: the file holds its layout only
+    with Recording(tmp_path / "r.rrd", blueprint=chirp.blueprint(chirp.default_config())):
+        pass
+    assert read_scalars(tmp_path / "r.rrd") == {} and read_entities(tmp_path / "r.rrd") == {}
