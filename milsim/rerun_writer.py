@@ -117,9 +117,9 @@ def _series_style(**style) -> rr.SeriesLines:
 class Writer:
     """The Rerun side of a recording: every call that builds Rerun data, on one ``rr.RecordingStream``.
 
-    A :class:`milsim.recording.Recording` validates its arguments and hands them here, in its own process (a live viewer) or,
-    through :class:`ProcessWriter`, in a process of its own. A time array of ``None`` means the one of the
-    previous call (:class:`ProcessWriter` sends a block's times once for its traces)."""
+    A :class:`milsim.recording.Recording` validates its arguments and hands them here, in its own process (a
+    live viewer) or, through :class:`ProcessWriter`, in a process of its own. A time array of ``None`` means
+    the one of the previous call (:class:`ProcessWriter` sends a block's times once for its traces)."""
 
     def __init__(self, stream: rr.RecordingStream):
         self.stream = stream
@@ -220,8 +220,8 @@ def _serve(control_fd: int) -> None:
 
     It runs in a session of its own and ignores Ctrl-C: the experiment decides what a Ctrl-C means (the run
     stops, and what it recorded is kept), so a recording is written until it closes. Rerun runs strict here:
-    a send it cannot carry out raises, and the recording's :meth:`milsim.recording.Recording.close` raises it, where Rerun
-    would otherwise only warn."""
+    a send it cannot carry out raises, and the recording's :meth:`milsim.recording.Recording.close` raises it,
+    where Rerun would otherwise only warn."""
     import signal
     import socket
     from multiprocessing.connection import Connection
@@ -287,6 +287,13 @@ class WriterServer:
         self.control = ours
 
     @classmethod
+    def running(cls) -> "WriterServer":
+        """The current server, started if there is none or it has gone (call with :attr:`_lock` held)."""
+        if cls._current is None or cls._current.process.poll() is not None:
+            cls._current = cls()
+        return cls._current
+
+    @classmethod
     def connect(cls):
         """A connection to a new writer (a ``multiprocessing.connection.Connection``); a server that has
         gone is started again."""
@@ -295,11 +302,10 @@ class WriterServer:
 
         with cls._lock:
             for attempt in (0, 1):
-                if cls._current is None or cls._current.process.poll() is not None:
-                    cls._current = cls()
+                server = cls.running()
                 ours, theirs = socket.socketpair(socket.AF_UNIX, socket.SOCK_STREAM)
                 try:
-                    socket.send_fds(cls._current.control, [b"w"], [theirs.fileno()])
+                    socket.send_fds(server.control, [b"w"], [theirs.fileno()])
                 except OSError:
                     ours.close()
                     cls._current = None
@@ -328,8 +334,7 @@ def prepare_writers() -> None:
 
 def _prepare() -> None:
     with WriterServer._lock:
-        if WriterServer._current is None:
-            WriterServer._current = WriterServer()
+        WriterServer.running()
 
 
 class _Queued:
