@@ -14,9 +14,9 @@ equivalent mass, in the experiments) on the same grid (:func:`milsim.substructur
 - :func:`record_run`: a run's traces (mm, N, bar; labelled) and the arm in 3D;
 - :class:`TraceStream`: the loop's own traces, with z1_ref and e, sent to the recording in blocks while the
   loop runs, so that the recording's writer (:mod:`milsim.rerun_writer`) encodes them on the other core while
-  the loop steps (:func:`run_test`
-  computes the reference before the loop; :func:`record_run` then sends only what the loop does not know: the
-  limits, the arm in 3D, and z1_ref and e when the reference could not be computed).
+  the loop steps (:func:`run_test` computes the reference before the loop; :func:`record_run` then sends only
+  what the loop does not know: the limits, the arm in 3D, and z1_ref and e when the reference could not be
+  computed).
 
 The compensator is resolved by the caller (an experiment, from :mod:`milsim.compensators`) and handed over
 as its stepper; one the loop must refuse is reported with :meth:`ArmRun.rejected`.

@@ -47,6 +47,7 @@ the recording's writer (:mod:`milsim.rerun_writer`) and the kernels' threads.
 from __future__ import annotations
 
 import importlib
+import os
 import sys
 import traceback
 
@@ -92,8 +93,6 @@ def _command(argv: list[str]) -> str | None:
 def main(argv: list[str] | None = None) -> int:
     """Run the command line ``argv`` (default ``sys.argv[1:]``); returns the exit status (module docstring)."""
     argv = list(sys.argv[1:] if argv is None else argv)
-    import os
-
     # BLAS threads (module docstring); no effect once numpy is loaded
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     parser = build_parser(_command(argv))
@@ -113,8 +112,6 @@ def main(argv: list[str] | None = None) -> int:
         return INTERRUPTED
     except BrokenPipeError:
         # the reader of our output went away (`milsim list | head -1`): not an error of the command
-        import os
-
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return BROKEN_PIPE
     except (UsageError, ValueError) as exc:
