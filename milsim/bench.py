@@ -26,6 +26,7 @@ H-infinity design under 5 s; 20 starts over 20 plants under 30 s.
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import json
 import tempfile
@@ -91,8 +92,11 @@ def bench_rig(repeats: int = 3) -> dict:
             "us_per_mj_step": 1e6 * bare / (ticks * rig.substeps)}
 
 
-#: Interleaved pairs (recorded, not recorded) the chirp's recording figure takes the best of, at least.
-RECORDING_REPEATS = 10
+#: Interleaved pairs (recorded, not recorded) the chirp's recording figure takes the best of, at least, and its
+#: pair median is taken over: on this VM a single pair swings by tens of per cent when the host's speed changes
+#: between its two runs (30 pairs of half-second runs here spread from -37 % to +82 % around a median of 6 %),
+#: so the median needs about 20 to move by less than the figure's margin to its target.
+RECORDING_REPEATS = 20
 
 
 @functools.cache
@@ -120,6 +124,40 @@ def _timed_recording_class():
     return type("TimedRecording", (Recording,), {n: timed(getattr(Recording, n)) for n in names})
 
 
+class _OtherCoreBusy:
+    """A process that spins on the machine's other core during :meth:`spell` (it is stopped with SIGSTOP
+    otherwise, and killed when the ``with`` block of this object ends), for :func:`bench_chirp`'s
+    ``other_core_busy_slowdown``: on a VM, work on one vCPU can slow the other (here by 0-30 %, as the host's
+    load changes), and then the writer process's work costs the loop's core time although it runs on the
+    other core."""
+
+    def __enter__(self) -> "_OtherCoreBusy":
+        import os
+        import signal
+        import subprocess
+        import sys
+
+        self.process = subprocess.Popen([sys.executable, "-c", "while True: pass"], stdin=subprocess.DEVNULL,
+                                        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        os.kill(self.process.pid, signal.SIGSTOP)
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.process.kill()
+        self.process.wait()
+
+    @contextlib.contextmanager
+    def spell(self):
+        import os
+        import signal
+
+        os.kill(self.process.pid, signal.SIGCONT)
+        try:
+            yield
+        finally:
+            os.kill(self.process.pid, signal.SIGSTOP)
+
+
 def bench_chirp(compensator: str = "hinf-rig", repeats: int = 3) -> dict:
     """The 30 s chirp with rig noise: the loop against bare physics, and what the recording adds.
 
@@ -144,8 +182,16 @@ def bench_chirp(compensator: str = "hinf-rig", repeats: int = 3) -> dict:
     plus ``recording_writer_cpu_s``, the writer server's (:mod:`milsim.rerun_writer`: the recording is written
     from a process of its own, so that its work runs on the other core while the loop runs, rather than
     being removed), and ``recording_main_thread_cpu_s`` the part on the thread that runs the experiment (what
-    the wall time cannot go below while another core is free)."""
-    import contextlib
+    the wall time cannot go below while another core is free).
+
+    What the other core's work costs the loop's core: after each pair, the run without a recording once more
+    while a process spins on the other core (:class:`_OtherCoreBusy`); ``other_core_busy_slowdown`` the median
+    over the pairs of that run's wall time over its pair's run without a recording, less 1 (0 where the cores
+    do not slow each other). ``main_thread_preemptions`` and
+    ``main_thread_preemptions_recorded``: the median number of times the experiment's thread lost its core
+    to another thread in a run without and with a recording (involuntary context switches, Linux): the
+    recording's sender thread and the writer's threads wake beside the loop, and each preemption costs it
+    the time it waits for its core back."""
     import sys
 
     from milsim.experiments import chirp
@@ -185,8 +231,17 @@ def bench_chirp(compensator: str = "hinf-rig", repeats: int = 3) -> dict:
                 null_loops.append(run.loop.wall_time)
             return run
 
+        def preemptions() -> int:  # the times this thread lost its core to another (Linux; 0 elsewhere)
+            try:
+                import resource
+
+                return resource.getrusage(resource.RUSAGE_THREAD).ru_nivcsw
+            except (ImportError, AttributeError):
+                return 0
+
         def experiment(recorded: bool) -> tuple[float, float, float]:
             wall, cpu, main = time.perf_counter(), time.process_time(), time.thread_time()
+            lost = preemptions()
             if recorded:
                 recording = _timed_recording_class()(rrd, application_id=application_id("chirp"),
                                                      blueprint=chirp.blueprint(config))
@@ -198,18 +253,28 @@ def bench_chirp(compensator: str = "hinf-rig", repeats: int = 3) -> dict:
             if recorded:
                 busy.append(recording.busy_s)
                 writer_cpu.append(recording.writer_cpu_s or 0.0)
+            switches[recorded].append(preemptions() - lost)
             return time.perf_counter() - wall, time.process_time() - cpu, time.thread_time() - main
 
+        switches: dict[bool, list[int]] = {True: [], False: []}  # the main thread's preemptions, each run
         experiment(True), experiment(False)  # warm: the first recording of a process opens Rerun's machinery
         timings = {True: [], False: []}
+        switches[True].clear(), switches[False].clear()
+        other_core_busy: list[float] = []  # the run without a recording, the other core kept busy
         null_loops.clear()
         # the recording's figure is a difference of two runs of half a second, each varying by tens of ms on
         # a shared machine: the best of at least RECORDING_REPEATS pairs
         chirp.run_one = timed_run_one  # chirp.run calls the module's run_one
         try:
-            for _ in range(max(repeats, RECORDING_REPEATS)):
-                for recorded in (False, True):
-                    timings[recorded].append(experiment(recorded))
+            with _OtherCoreBusy() as busy_core:
+                for _ in range(max(repeats, RECORDING_REPEATS)):
+                    for recorded in (False, True):
+                        timings[recorded].append(experiment(recorded))
+                    # the same run while a process spins on the other core (what the writer's work is, seen
+                    # from the loop's core), after its pair: its loop is not one of the paired loops
+                    with busy_core.spell():
+                        other_core_busy.append(experiment(False)[0])
+                    null_loops.pop(), switches[False].pop()
         finally:
             chirp.run_one = run_one
     (null_wall, null_cpu, null_main), (real_wall, real_cpu, real_main) = (
@@ -221,6 +286,8 @@ def bench_chirp(compensator: str = "hinf-rig", repeats: int = 3) -> dict:
     if len(null_loops) != len(timings[False]):
         raise RuntimeError(f"the chirp bench expected one loop a run, got {len(null_loops)} in {len(timings[False])}")
     pair_ratios = sorted((timings[True][i][0] - timings[False][i][0]) / null_loops[i] for i in range(len(null_loops)))
+    other_core_slowdown = float(np.median([other_core_busy[i] / timings[False][i][0] - 1.0
+                                           for i in range(len(other_core_busy))]))
     record_cpu = record_process_cpu + record_writer_cpu
     paired_loop = min(null_loops)
     total = run_wall + record_wall
@@ -240,6 +307,9 @@ def bench_chirp(compensator: str = "hinf-rig", repeats: int = 3) -> dict:
             "recording_over_loop_pair_median": float(np.median(pair_ratios)),
             "recording_over_loop_pairs": pair_ratios,
             "recording_cpu_over_loop": record_cpu / loop_cpu,
+            "other_core_busy_slowdown": other_core_slowdown,
+            "main_thread_preemptions": float(np.median(switches[False])),
+            "main_thread_preemptions_recorded": float(np.median(switches[True])),
             "ratio_to_bare_mj_step": total / bare, "loop_ratio_to_bare_mj_step": loop_wall / bare,
             "loop_cpu_ratio_to_bare_mj_step": loop_cpu / bare_cpu,
             "loop_us_per_tick": 1e6 * (loop_wall - bare) / ticks}
