@@ -95,7 +95,7 @@ def bench_rig(repeats: int = 3) -> dict:
 #: Interleaved pairs (recorded, not recorded) the chirp's recording figure takes the best of, at least, and its
 #: pair median is taken over: on this VM a single pair swings by tens of per cent when the host's speed changes
 #: between its two runs (30 pairs of half-second runs here spread from -37 % to +82 % around a median of 6 %),
-#: so the median needs about 20 to move by less than the figure's margin to its target.
+#: so the bench takes 20 pairs, where it took 10.
 RECORDING_REPEATS = 20
 
 
@@ -190,8 +190,8 @@ def bench_chirp(compensator: str = "hinf-rig", repeats: int = 3) -> dict:
     do not slow each other). ``main_thread_preemptions`` and
     ``main_thread_preemptions_recorded``: the median number of times the experiment's thread lost its core
     to another thread in a run without and with a recording (involuntary context switches, Linux): the
-    recording's sender thread and the writer's threads wake beside the loop, and each preemption costs it
-    the time it waits for its core back."""
+    recording's sender thread wakes beside the loop (a writer server in SCHED_IDLE, which cannot preempt it,
+    left the count as it was), and each preemption costs the loop the time it waits for its core back."""
     import sys
 
     from milsim.experiments import chirp
