@@ -615,11 +615,10 @@ def simulate_many(controllers: Sequence, plants: Sequence, config, seeds: Sequen
     force_mode = timings.force_sensing(config.timing)
     # each distinct plant discretised once (a sweep runs every plant under several controllers), all of them
     # at once (exact_blocks, numerical_substructures: exact_block's and numerical_substructure's bits)
-    distinct_plants = list({(p.transfer, p.specimen): p for p in plants}.items())
+    distinct_plants = {(p.transfer, p.specimen): p for p in plants}
     specimens = list(dict.fromkeys(p.specimen for p in plants))
     with _OneBlasThread():
-        plant_blocks = dict(zip((key for key, _ in distinct_plants),
-                                exact_blocks([p for _, p in distinct_plants], tick)))
+        plant_blocks = dict(zip(distinct_plants, exact_blocks(list(distinct_plants.values()), tick)))
         numerical_blocks = dict(zip(specimens, numerical_substructures(case, specimens, tick,
                                                                        discretisation=config.timing)))
     numerical = [numerical_blocks[p.specimen] for p in plants]
