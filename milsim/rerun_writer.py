@@ -34,6 +34,7 @@ and line strips are built as one arrow array (:func:`_strip_column`).
 from __future__ import annotations
 
 import functools
+import pickle
 import threading
 import time
 from pathlib import Path
@@ -178,8 +179,6 @@ def _write(connection) -> None:
     finish the file and reply ``("ok", cpu_s)`` (the server's CPU time over the recording's life, Rerun's
     threads included) or ``("error", message)``. A command that fails is reported at the end; the commands
     after it are still carried out, so nothing sent is lost to one bad call."""
-    import pickle
-
     cpu = time.process_time()
     error: str | None = None
     stream = None
@@ -366,7 +365,6 @@ class ProcessWriter:
     the file to be finished and raises what failed in the writer."""
 
     def __init__(self, path: Path, application_id: str, recording_id: str):
-        import pickle
         import queue
 
         self.path = path
@@ -435,8 +433,6 @@ class ProcessWriter:
         return t
 
     def _put(self, name: str, *args) -> None:
-        import pickle
-
         self._queue.put(pickle.dumps((name, args), protocol=pickle.HIGHEST_PROTOCOL))
         self._queued += 1
 
