@@ -198,8 +198,7 @@ def linear_plants(controllers, *, n: int = 256, duration: float = 10.0, start: f
     in ``calls_s``): on this shared 2-core VM one call of the sweep's path took 0.39 to 1.06 s within minutes.
     Checks: the compiled traces equal the numpy loop's (a digest of every trace), the reduced criteria those of
     the numpy loop's traces (J1 and the peaks equal, the NRMS errors within 1e-12 relative:
-    ``max_nrms_rel_diff``). The figure against issue 13's
-    target is the sweep path's best."""
+    ``max_nrms_rel_diff``). The figure against issue 13's target is the sweep path's best."""
     target = f"{controllers.__module__}:{controllers.__qualname__}"
     if "<locals>" in target:
         raise ValueError(f"controllers must be a module-level function (each run imports it), got {target}")

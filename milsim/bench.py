@@ -259,7 +259,8 @@ def bench_chirp(compensator: str = "hinf-rig", repeats: int = 3) -> dict:
         switches: dict[bool, list[int]] = {True: [], False: []}  # the main thread's preemptions, each run
         experiment(True), experiment(False)  # warm: the first recording of a process opens Rerun's machinery
         timings = {True: [], False: []}
-        switches[True].clear(), switches[False].clear()
+        for counts in switches.values():
+            counts.clear()
         other_core_busy: list[float] = []  # the run without a recording, the other core kept busy
         null_loops.clear()
         # the recording's figure is a difference of two runs of half a second, each varying by tens of ms on
@@ -274,7 +275,8 @@ def bench_chirp(compensator: str = "hinf-rig", repeats: int = 3) -> dict:
                     # from the loop's core), after its pair: its loop is not one of the paired loops
                     with busy_core.spell():
                         other_core_busy.append(experiment(False)[0])
-                    null_loops.pop(), switches[False].pop()
+                    null_loops.pop()
+                    switches[False].pop()
         finally:
             chirp.run_one = run_one
     (null_wall, null_cpu, null_main), (real_wall, real_cpu, real_main) = (
